@@ -1,0 +1,40 @@
+# The two set-up commands of the README:
+#   make demo   install everything and run the main job on the built-in simulator
+#   make test   install the test extras and run the test suite (what CI runs)
+PYTHON ?= python3.11
+VENV ?= .venv
+BIN := $(VENV)/bin
+
+.PHONY: install demo test test-slow bench lint
+
+$(BIN)/python:
+	@command -v $(PYTHON) >/dev/null || { echo "mghdata needs $(PYTHON) (lerobot 0.4.4 supports Python 3.11)"; exit 1; }
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+
+# System FFmpeg libraries for torchcodec (lerobot's default video backend); mghdata itself
+# reads video through PyAV, which bundles its own, so a machine without apt still works.
+system-packages:
+	@if command -v ffmpeg >/dev/null; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends ffmpeg >/dev/null) \
+	  || echo "warning: could not install ffmpeg; torchcodec will be unavailable (PyAV still works)"; \
+	else echo "note: install ffmpeg (e.g. apt-get install ffmpeg) for torchcodec; PyAV works without it"; fi
+
+install: $(BIN)/python system-packages
+	$(BIN)/pip install --quiet -e '.[test]'
+
+demo: install
+	$(BIN)/mghdata demo --overwrite
+
+test: install
+	$(BIN)/python -m pytest
+
+test-slow: install
+	$(BIN)/python -m pytest -m slow
+
+bench: install
+	$(BIN)/python bench/bench_sim.py && $(BIN)/python bench/bench_record.py && $(BIN)/python bench/bench_convert.py
+
+lint: install
+	$(BIN)/ruff check .

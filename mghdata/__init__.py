@@ -1,0 +1,8 @@
+"""mghdata: offline-data-first toolkit for drone and air-combat reinforcement learning."""
+
+import gymnasium as _gym
+
+__version__ = "0.1.0"
+
+if "mghdata/QuadRoom-v0" not in _gym.registry:
+    _gym.register(id="mghdata/QuadRoom-v0", entry_point="mghdata.envs.quadroom:QuadRoomEnv")

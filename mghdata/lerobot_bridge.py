@@ -1,0 +1,218 @@
+"""The LeRobot bridge: flight logs to training datasets and back, through ``lerobot`` itself.
+
+The training view (DESIGN.md): one frame per control step, resampled to the
+control rate. Frame ``k`` holds the observation at tick ``k`` (the latest camera
+frame, resized, the IMU state, the target label as ``observation.achieved_goal``),
+the action taken there, and the labels of what followed (``next.reward``,
+``next.done`` for termination by success or collision, ``next.success``). The
+last frame of each episode is the terminal observation: its action is zeros and
+it starts no transition, so frame ``k + 1`` is always the next state of frame ``k``.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import threading
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+from rich.progress import Progress
+
+from mghdata.errors import BadArgumentError, BadInputError
+from mghdata.log.reader import FlightLogReader, LogMessage, decode_image
+from mghdata.log.schemas import TOPIC_ACTION, TOPIC_CAMERA, TOPIC_DETECTION, TOPIC_EPISODE, TOPIC_STATE
+from mghdata.outputs import staged_output
+from mghdata.target import DESIRED_GOAL
+from mghdata.vehicles.base import ACTION_NAMES, STATE_NAMES
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+TASK = "Fly to the target on the far wall; centre it and fill the frame height with it."
+GOAL_NAMES = ["visible", "cx", "cy", "size"]
+IMAGE_KEY = "observation.image"
+
+
+def quad_features(image_size: int, action_dim: int = 4) -> dict:
+    """The LeRobot feature spec of a QuadRoom training dataset."""
+    return {
+        IMAGE_KEY: {"dtype": "image", "shape": (image_size, image_size, 3),
+                    "names": ["height", "width", "channel"]},
+        "observation.state": {"dtype": "float32", "shape": (6,), "names": list(STATE_NAMES)},
+        "observation.achieved_goal": {"dtype": "float32", "shape": (4,), "names": GOAL_NAMES},
+        "observation.desired_goal": {"dtype": "float32", "shape": (4,), "names": GOAL_NAMES},
+        "action": {"dtype": "float32", "shape": (action_dim,), "names": list(ACTION_NAMES[:action_dim])},
+        "next.reward": {"dtype": "float32", "shape": (1,), "names": None},
+        "next.done": {"dtype": "bool", "shape": (1,), "names": None},
+        "next.success": {"dtype": "bool", "shape": (1,), "names": None},
+    }
+
+
+@dataclass
+class EpisodeSteps:
+    """One episode of a log, gathered per control tick."""
+
+    index: int
+    jpegs: list[bytes] = field(default_factory=list)  # latest frame at each tick
+    states: list[list[float]] = field(default_factory=list)
+    goals: list[list[float]] = field(default_factory=list)
+    rewards: list[float] = field(default_factory=list)
+    successes: list[bool] = field(default_factory=list)
+    actions: list[list[float]] = field(default_factory=list)
+    outcome: str = "interrupted"
+
+
+def _camera_jpeg(msg: LogMessage) -> bytes:
+    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+
+    image = CompressedImage()
+    image.ParseFromString(msg.data)
+    return image.data
+
+
+def iter_log_episodes(reader: FlightLogReader) -> Iterator[EpisodeSteps]:
+    """Group a log's messages into episodes of ticks (streams; one episode in memory)."""
+    topics = (TOPIC_CAMERA, TOPIC_STATE, TOPIC_DETECTION, TOPIC_ACTION, TOPIC_EPISODE)
+    current: EpisodeSteps | None = None
+    latest_jpeg: bytes | None = None
+    for msg in reader.messages(topics):
+        if msg.topic == TOPIC_CAMERA:
+            latest_jpeg = _camera_jpeg(msg)
+            continue
+        body = msg.json()
+        if msg.topic == TOPIC_EPISODE:
+            if body["event"] == "start":
+                current = EpisodeSteps(body["episode"])
+            elif current is not None:
+                current.outcome = body.get("outcome", "interrupted")
+                yield current
+                current = None
+            continue
+        if current is None or body.get("episode") != current.index:
+            continue
+        if msg.topic == TOPIC_STATE:
+            if latest_jpeg is None:
+                raise BadInputError(f"episode {current.index} has a state before any camera frame", reader.path)
+            current.jpegs.append(latest_jpeg)
+            current.states.append(body["velocity"] + body["acceleration"])
+        elif msg.topic == TOPIC_DETECTION:
+            label = [1.0, *body["center"], body["size"]] if body["visible"] else [0.0, 0.0, 0.0, 0.0]
+            current.goals.append(label)
+            current.rewards.append(float(body["reward"]))
+            current.successes.append(bool(body["success"]))
+        elif msg.topic == TOPIC_ACTION:
+            current.actions.append(body["values"])
+    if current is not None:  # the log ended inside an episode (interrupted recording)
+        yield current
+
+
+def _check_log(reader: FlightLogReader) -> dict:
+    recording = reader.recording()
+    counts: dict[str, int] = {}
+    for msg in reader.messages((TOPIC_CAMERA, TOPIC_STATE, TOPIC_ACTION)):
+        counts[msg.topic] = counts.get(msg.topic, 0) + 1
+        if len(counts) == 3:
+            break
+    for topic, what in ((TOPIC_CAMERA, "camera"), (TOPIC_STATE, "vehicle state"), (TOPIC_ACTION, "action")):
+        if topic not in counts:
+            raise BadInputError(f"has no {what} topic {topic}; is it an mghdata flight log?", reader.path)
+    return recording
+
+
+@dataclass
+class ConversionSummary:
+    path: Path
+    episodes: int
+    frames: int
+    skipped_episodes: int
+
+
+def _decode_resize(jpeg: bytes, size: int) -> np.ndarray:
+    return cv2.resize(decode_image(jpeg), (size, size), interpolation=cv2.INTER_AREA)
+
+
+def _prepared_episodes(reader: FlightLogReader, image_size: int, workers: int
+                       ) -> Iterator[tuple[EpisodeSteps, list[np.ndarray]] | BaseException]:
+    """Read and decode episodes on a background thread so lerobot's writing overlaps them."""
+    out: queue.Queue = queue.Queue(maxsize=3)
+    stop = threading.Event()
+
+    def produce() -> None:
+        try:
+            with ThreadPoolExecutor(workers) as pool:
+                for episode in iter_log_episodes(reader):
+                    if stop.is_set():
+                        return
+                    images = list(pool.map(lambda j: _decode_resize(j, image_size), episode.jpegs))
+                    out.put((episode, images))
+        except BaseException as exc:  # handed to the consumer, which re-raises it
+            out.put(exc)
+        out.put(None)
+
+    thread = threading.Thread(target=produce, daemon=True)
+    thread.start()
+    try:
+        while (item := out.get()) is not None:
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+    finally:
+        stop.set()
+        while thread.is_alive():
+            try:
+                out.get(timeout=0.1)
+            except queue.Empty:
+                pass
+
+
+def mcap_to_lerobot(log_path: str | Path, out: str | Path, image_size: int = 64, repo_id: str | None = None,
+                    overwrite: bool = False, progress: bool = True, workers: int = 2) -> ConversionSummary:
+    """Convert a flight log to a LeRobot dataset at ``out`` (written whole or not at all)."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    if not 8 <= image_size <= 1024:
+        raise BadArgumentError(f"--image-size must be between 8 and 1024, got {image_size}")
+    reader = FlightLogReader(log_path)
+    recording = _check_log(reader)
+    fps = round(float(recording.get("control_rate_hz", 5)))
+    action_dim = len(recording.get("action_names", ACTION_NAMES))
+    desired = np.asarray(recording.get("desired_goal", DESIRED_GOAL), np.float32)
+    out = Path(out)
+    episodes = frames = skipped = 0
+    with staged_output(out, overwrite) as staging, Progress(disable=not progress) as bar:
+        task = bar.add_task("converting episodes", total=None)
+        dataset = LeRobotDataset.create(
+            repo_id=repo_id or f"mghdata/{out.name}", fps=fps, features=quad_features(image_size, action_dim),
+            root=staging, robot_type=recording.get("vehicle", "quadcopter"), use_videos=False)
+        for episode, images in _prepared_episodes(reader, image_size, workers):
+            n = min(len(episode.actions), len(episode.states) - 1, len(episode.goals) - 1)
+            if n < 1:
+                skipped += 1
+                continue
+            terminated = episode.outcome in ("success", "collision")
+            for k in range(n + 1):
+                last = k == n
+                dataset.add_frame({
+                    IMAGE_KEY: images[k],
+                    "observation.state": np.asarray(episode.states[k], np.float32),
+                    "observation.achieved_goal": np.asarray(episode.goals[k], np.float32),
+                    "observation.desired_goal": desired,
+                    "action": np.zeros(action_dim, np.float32) if last
+                    else np.asarray(episode.actions[k], np.float32),
+                    "next.reward": np.array([0.0 if last else episode.rewards[k + 1]], np.float32),
+                    "next.done": np.array([terminated and k >= n - 1]),
+                    "next.success": np.array([False if last else episode.successes[k + 1]]),
+                    "task": TASK,
+                })
+            dataset.save_episode()
+            episodes += 1
+            frames += n + 1
+            bar.advance(task)
+        if episodes == 0:
+            raise BadInputError("has no complete episode to convert", reader.path)
+        dataset.finalize()
+    return ConversionSummary(out, episodes, frames, skipped)

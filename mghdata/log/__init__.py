@@ -1,0 +1,1 @@
+"""The MCAP flight log: topics and schemas, the writer, the reader."""

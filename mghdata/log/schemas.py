@@ -1,0 +1,87 @@
+"""Topics and message schemas of an mghdata flight log (see DESIGN.md, "The log format").
+
+Camera frames and poses use Foxglove's protobuf schemas so Foxglove shows them as
+they are; everything else is a JSON message named ``mghdata.<Name>`` whose schema
+is a JSON Schema, so any MCAP tool can read it and Foxglove plots its numbers.
+"""
+
+from __future__ import annotations
+
+TOPIC_CAMERA = "/camera/image"
+TOPIC_POSE = "/vehicle/pose"
+TOPIC_STATE = "/vehicle/state"
+TOPIC_ACTION = "/pilot/action"
+TOPIC_DETECTION = "/target/detection"
+TOPIC_EPISODE = "/episode"
+
+RECORDING_METADATA = "mghdata.recording"
+WORLD_FRAME = "room"
+
+_vec = {"type": "array", "items": {"type": "number"}}
+
+JSON_SCHEMAS: dict[str, dict] = {
+    "mghdata.VehicleState": {
+        "title": "mghdata.VehicleState",
+        "description": "Telemetry at a control tick. SI units, body frame FLU, world frame ENU.",
+        "type": "object",
+        "properties": {
+            "episode": {"type": "integer"},
+            "step": {"type": "integer"},
+            "velocity": {**_vec, "description": "IMU body-frame velocity, m/s"},
+            "acceleration": {**_vec, "description": "IMU body-frame acceleration, m/s^2"},
+            "position": {**_vec, "description": "world position, m (where known)"},
+            "attitude": {**_vec, "description": "roll, pitch, yaw in rad (where known)"},
+            "collided": {"type": "boolean"},
+            "extras": {"type": "object"},
+        },
+        "required": ["episode", "step", "velocity", "acceleration"],
+    },
+    "mghdata.Action": {
+        "title": "mghdata.Action",
+        "description": "A pilot command, normalised to [-1, 1] (Tello rc semantics).",
+        "type": "object",
+        "properties": {
+            "episode": {"type": "integer"},
+            "step": {"type": "integer"},
+            "names": {"type": "array", "items": {"type": "string"}},
+            "values": _vec,
+        },
+        "required": ["episode", "step", "names", "values"],
+    },
+    "mghdata.TargetDetection": {
+        "title": "mghdata.TargetDetection",
+        "description": "Target label of the frame seen at a control tick; reward is the sparse success reward.",
+        "type": "object",
+        "properties": {
+            "episode": {"type": "integer"},
+            "step": {"type": "integer"},
+            "visible": {"type": "boolean"},
+            "center": _vec,
+            "size": {"type": "number"},
+            "success": {"type": "boolean"},
+            "reward": {"type": "number"},
+            "detector": {"type": "string"},
+        },
+        "required": ["episode", "step", "visible", "center", "size", "success", "reward"],
+    },
+    "mghdata.Episode": {
+        "title": "mghdata.Episode",
+        "description": "Episode start or end; an end carries its outcome.",
+        "type": "object",
+        "properties": {
+            "episode": {"type": "integer"},
+            "event": {"enum": ["start", "end"]},
+            "outcome": {"enum": ["success", "collision", "timeout", "interrupted"]},
+            "steps": {"type": "integer"},
+            "seed": {"type": ["integer", "null"]},
+        },
+        "required": ["episode", "event"],
+    },
+}
+
+TOPIC_SCHEMAS = {
+    TOPIC_STATE: "mghdata.VehicleState",
+    TOPIC_ACTION: "mghdata.Action",
+    TOPIC_DETECTION: "mghdata.TargetDetection",
+    TOPIC_EPISODE: "mghdata.Episode",
+}

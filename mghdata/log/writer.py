@@ -1,0 +1,133 @@
+"""``FlightLogWriter``: chunked, zstd-compressed MCAP that survives a crash.
+
+The ``mcap`` writer keeps the open chunk in memory; we close a chunk and flush it
+to the OS whenever it reaches ``chunk_size`` bytes or ``flush_interval`` seconds of
+wall time, so ``kill -9`` loses at most the chunk in progress and every earlier
+chunk is salvaged by ``mghdata dataset recover``. A clean exit (including Ctrl-C,
+through the context manager) writes the summary and index.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.schema import build_file_descriptor_set
+
+from mghdata import __version__
+from mghdata.log.schemas import (
+    JSON_SCHEMAS,
+    RECORDING_METADATA,
+    TOPIC_CAMERA,
+    TOPIC_POSE,
+    TOPIC_SCHEMAS,
+    WORLD_FRAME,
+)
+
+_PROTOBUF_TOPICS = {TOPIC_CAMERA: CompressedImage, TOPIC_POSE: PoseInFrame}
+
+
+def encode_jpeg(rgb: np.ndarray, quality: int = 90) -> bytes:
+    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise ValueError("JPEG encoding failed")
+    return buf.tobytes()
+
+
+def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of ZYX Euler angles."""
+    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
+    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
+    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
+    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy)
+
+
+class FlightLogWriter:
+    """Writes one recording session; use as a context manager so the file is always finished."""
+
+    def __init__(self, path: str | Path, recording: dict, chunk_size: int = 1 << 20,
+                 flush_interval: float = 1.0, jpeg_quality: int = 90) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "wb")
+        # The mcap writer never closes a chunk by itself; _maybe_flush decides.
+        self._writer = Writer(self._file, chunk_size=1 << 62, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library=f"mghdata {__version__}")
+        self._channels: dict[str, int] = {}
+        self._pending_bytes = 0
+        self._last_flush = time.monotonic()
+        self._chunk_size = chunk_size
+        self._flush_interval = flush_interval
+        self.jpeg_quality = jpeg_quality
+        self.message_count = 0
+        self._closed = False
+        self._writer.add_metadata(RECORDING_METADATA, {
+            k: v if isinstance(v, str) else json.dumps(v) for k, v in recording.items()})
+        self._flush()
+
+    def _channel(self, topic: str) -> int:
+        if topic not in self._channels:
+            if topic in _PROTOBUF_TOPICS:
+                cls = _PROTOBUF_TOPICS[topic]
+                schema = self._writer.register_schema(
+                    cls.DESCRIPTOR.full_name, "protobuf",
+                    build_file_descriptor_set(cls).SerializeToString())
+                encoding = "protobuf"
+            else:
+                name = TOPIC_SCHEMAS[topic]
+                schema = self._writer.register_schema(name, "jsonschema", json.dumps(JSON_SCHEMAS[name]).encode())
+                encoding = "json"
+            self._channels[topic] = self._writer.register_channel(topic, encoding, schema)
+        return self._channels[topic]
+
+    def _add(self, topic: str, log_time_ns: int, data: bytes) -> None:
+        self._writer.add_message(self._channel(topic), log_time_ns, data, log_time_ns)
+        self.message_count += 1
+        self._pending_bytes += len(data)
+        if (self._pending_bytes >= self._chunk_size
+                or time.monotonic() - self._last_flush >= self._flush_interval):
+            self._flush()
+
+    def _flush(self) -> None:
+        self._writer.flush()
+        self._pending_bytes = 0
+        self._last_flush = time.monotonic()
+
+    def write_json(self, topic: str, log_time_ns: int, message: dict) -> None:
+        self._add(topic, log_time_ns, json.dumps(message, separators=(",", ":")).encode())
+
+    def write_image(self, log_time_ns: int, image: np.ndarray | bytes, frame_id: str = "camera") -> None:
+        """Log a camera frame; ``image`` is RGB pixels (encoded to JPEG) or JPEG bytes."""
+        msg = CompressedImage(frame_id=frame_id, format="jpeg")
+        msg.timestamp.FromNanoseconds(log_time_ns)
+        msg.data = image if isinstance(image, bytes) else encode_jpeg(image, self.jpeg_quality)
+        self._add(TOPIC_CAMERA, log_time_ns, msg.SerializeToString())
+
+    def write_pose(self, log_time_ns: int, position: np.ndarray, attitude: np.ndarray) -> None:
+        msg = PoseInFrame(frame_id=WORLD_FRAME)
+        msg.timestamp.FromNanoseconds(log_time_ns)
+        p = msg.pose.position
+        p.x, p.y, p.z = (float(v) for v in position)
+        q = msg.pose.orientation
+        q.x, q.y, q.z, q.w = quaternion_from_rpy(*(float(a) for a in attitude))
+        self._add(TOPIC_POSE, log_time_ns, msg.SerializeToString())
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._writer.finish()
+        self._file.close()
+
+    def __enter__(self) -> FlightLogWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
