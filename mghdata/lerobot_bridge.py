@@ -23,11 +23,13 @@ import cv2
 import numpy as np
 from rich.progress import Progress
 
+from mghdata.datasets import LeRobotEpisode, LeRobotFolder
 from mghdata.errors import BadArgumentError, BadInputError
 from mghdata.log.reader import FlightLogReader, LogMessage, decode_image
 from mghdata.log.schemas import TOPIC_ACTION, TOPIC_CAMERA, TOPIC_DETECTION, TOPIC_EPISODE, TOPIC_STATE
+from mghdata.log.writer import FlightLogWriter, encode_jpeg
 from mghdata.outputs import staged_output
-from mghdata.target import DESIRED_GOAL
+from mghdata.target import DESIRED_GOAL, goal_reached
 from mghdata.vehicles.base import ACTION_NAMES, STATE_NAMES
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -169,6 +171,16 @@ def _prepared_episodes(reader: FlightLogReader, image_size: int, workers: int
                 pass
 
 
+def _remove_empty_dirs(path: Path) -> None:
+    """lerobot leaves its emptied image staging folders behind."""
+    if path.is_dir():
+        for sub in sorted(path.rglob("*"), reverse=True):
+            if sub.is_dir() and not any(sub.iterdir()):
+                sub.rmdir()
+        if not any(path.iterdir()):
+            path.rmdir()
+
+
 def mcap_to_lerobot(log_path: str | Path, out: str | Path, image_size: int = 64, repo_id: str | None = None,
                     overwrite: bool = False, progress: bool = True, workers: int = 2) -> ConversionSummary:
     """Convert a flight log to a LeRobot dataset at ``out`` (written whole or not at all)."""
@@ -215,4 +227,100 @@ def mcap_to_lerobot(log_path: str | Path, out: str | Path, image_size: int = 64,
         if episodes == 0:
             raise BadInputError("has no complete episode to convert", reader.path)
         dataset.finalize()
+        _remove_empty_dirs(staging / "images")
     return ConversionSummary(out, episodes, frames, skipped)
+
+
+def _is_quad_dataset(folder: LeRobotFolder) -> bool:
+    state = folder.features.get("observation.state", {})
+    return "observation.achieved_goal" in folder.features and list(state.get("shape", [])) == [6]
+
+
+def _names(feature: dict) -> list[str]:
+    names = feature.get("names")
+    if isinstance(names, dict):  # older datasets: {"motors": [...]}
+        names = next(iter(names.values()), None)
+    if isinstance(names, list) and names and isinstance(names[0], list):
+        names = names[0]
+    return [str(n) for n in names] if isinstance(names, list) else []
+
+
+def lerobot_to_mcap(root: str | Path, out: str | Path, episodes: list[int] | None = None,
+                    overwrite: bool = False, progress: bool = True) -> ConversionSummary:
+    """Write a LeRobot dataset (ours or anyone's) as an MCAP log.
+
+    Our own datasets come back on the flight-log topics, so they convert to LeRobot
+    again; other datasets put each image feature on ``/<key>`` as
+    ``foxglove.CompressedImage`` and each numeric feature on ``/<key>`` as ``mghdata.Vector``.
+    """
+    folder = LeRobotFolder(root)
+    folder.check_files(episodes)
+    ours = _is_quad_dataset(folder)
+    recording = {"source": "lerobot", "dataset": str(folder.root), "codebase_version": folder.version,
+                 "control_rate_hz": folder.fps, "features": folder.features,
+                 "vehicle": folder.info.get("robot_type") or "unknown"}
+    if ours:
+        action_names = _names(folder.features["action"]) or list(ACTION_NAMES)
+        recording.update(action_names=action_names, state_names=list(STATE_NAMES),
+                         desired_goal=DESIRED_GOAL.tolist(), scenario="quadroom")
+    out = Path(out)
+    frame_ns = round(1e9 / folder.fps)
+    count = frames = 0
+    with staged_output(out, overwrite) as staging, Progress(disable=not progress) as bar:
+        task = bar.add_task("converting episodes", total=len(episodes or folder.episode_lengths()))
+        with FlightLogWriter(staging, recording) as log:
+            t0 = 1_000_000_000
+            for episode in folder.iter_episodes(episodes):
+                times = [t0 + round(float(ts) * 1e9) for ts in episode.timestamps]
+                log.write_json(TOPIC_EPISODE, times[0], {"episode": episode.index, "event": "start",
+                                                         "task": episode.task})
+                if ours:
+                    outcome = _write_quad_episode(log, episode, times, action_names)
+                else:
+                    outcome = "timeout"
+                    _write_generic_episode(log, folder, episode, times)
+                log.write_json(TOPIC_EPISODE, times[-1], {"episode": episode.index, "event": "end",
+                                                          "outcome": outcome, "steps": len(episode) - 1})
+                t0 = times[-1] + 10 * frame_ns
+                count += 1
+                frames += len(episode)
+                bar.advance(task)
+    return ConversionSummary(out, count, frames, 0)
+
+
+def _write_quad_episode(log: FlightLogWriter, episode: LeRobotEpisode, times: list[int],
+                        action_names: list[str]) -> str:
+    a = episode.arrays
+    rewards = a["next.reward"].reshape(-1)
+    successes = a["next.success"].reshape(-1).astype(bool)
+    dones = a["next.done"].reshape(-1).astype(bool)
+    n = len(episode) - 1  # the last frame is the terminal observation
+    for k, t in enumerate(times):
+        log.write_image(t, encode_jpeg(episode.images[IMAGE_KEY][k], quality=95))
+        state = a["observation.state"][k]
+        log.write_json(TOPIC_STATE, t, {"episode": episode.index, "step": k, "velocity": state[:3].tolist(),
+                                        "acceleration": state[3:6].tolist()})
+        goal = a["observation.achieved_goal"][k]
+        success = bool(successes[k - 1]) if k > 0 else bool(goal_reached(goal, DESIRED_GOAL))
+        reward = float(rewards[k - 1]) if k > 0 else float(success)
+        log.write_json(TOPIC_DETECTION, t, {
+            "episode": episode.index, "step": k, "visible": bool(goal[0] > 0.5), "center": goal[1:3].tolist(),
+            "size": float(goal[3]), "success": success, "reward": reward, "detector": "dataset"})
+        if k < n:
+            log.write_json(TOPIC_ACTION, t, {"episode": episode.index, "step": k, "names": action_names,
+                                             "values": a["action"][k].tolist()})
+    if n and successes[n - 1]:
+        return "success"
+    return "collision" if n and dones[n - 1] else "timeout"
+
+
+def _write_generic_episode(log: FlightLogWriter, folder: LeRobotFolder, episode: LeRobotEpisode,
+                           times: list[int]) -> None:
+    names = {key: _names(folder.features[key]) for key in episode.arrays}
+    for k, t in enumerate(times):
+        for key, frames in episode.images.items():
+            log.write_image(t, frames[k], topic=f"/{key}", frame_id=key)
+        for key, values in episode.arrays.items():
+            row = np.asarray(values[k]).reshape(-1)
+            log.write_json(f"/{key}", t, {"episode": episode.index, "step": k, "names": names[key],
+                                          "values": row.astype(float).tolist()}, schema="mghdata.Vector")

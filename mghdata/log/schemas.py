@@ -77,6 +77,18 @@ JSON_SCHEMAS: dict[str, dict] = {
         },
         "required": ["episode", "event"],
     },
+    "mghdata.Vector": {
+        "title": "mghdata.Vector",
+        "description": "A named numeric vector: a LeRobot feature with no mghdata topic of its own.",
+        "type": "object",
+        "properties": {
+            "episode": {"type": "integer"},
+            "step": {"type": "integer"},
+            "names": {"type": "array", "items": {"type": "string"}},
+            "values": _vec,
+        },
+        "required": ["values"],
+    },
 }
 
 TOPIC_SCHEMAS = {

@@ -30,8 +30,6 @@ from mghdata.log.schemas import (
     WORLD_FRAME,
 )
 
-_PROTOBUF_TOPICS = {TOPIC_CAMERA: CompressedImage, TOPIC_POSE: PoseInFrame}
-
 
 def encode_jpeg(rgb: np.ndarray, quality: int = 90) -> bytes:
     ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
@@ -49,6 +47,9 @@ def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> tuple[float, f
             cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy)
 
 
+_PROTOBUF_TYPES = {cls.DESCRIPTOR.full_name: cls for cls in (CompressedImage, PoseInFrame)}
+
+
 class FlightLogWriter:
     """Writes one recording session; use as a context manager so the file is always finished."""
 
@@ -61,6 +62,7 @@ class FlightLogWriter:
         self._writer = Writer(self._file, chunk_size=1 << 62, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library=f"mghdata {__version__}")
         self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
         self._pending_bytes = 0
         self._last_flush = time.monotonic()
         self._chunk_size = chunk_size
@@ -72,23 +74,22 @@ class FlightLogWriter:
             k: v if isinstance(v, str) else json.dumps(v) for k, v in recording.items()})
         self._flush()
 
-    def _channel(self, topic: str) -> int:
-        if topic not in self._channels:
-            if topic in _PROTOBUF_TOPICS:
-                cls = _PROTOBUF_TOPICS[topic]
-                schema = self._writer.register_schema(
-                    cls.DESCRIPTOR.full_name, "protobuf",
-                    build_file_descriptor_set(cls).SerializeToString())
-                encoding = "protobuf"
+    def _schema(self, name: str) -> int:
+        """Register a schema once: a Foxglove protobuf type or one of our JSON schemas."""
+        if name not in self._schemas:
+            if name in _PROTOBUF_TYPES:
+                data = build_file_descriptor_set(_PROTOBUF_TYPES[name]).SerializeToString()
+                self._schemas[name] = self._writer.register_schema(name, "protobuf", data)
             else:
-                name = TOPIC_SCHEMAS[topic]
-                schema = self._writer.register_schema(name, "jsonschema", json.dumps(JSON_SCHEMAS[name]).encode())
-                encoding = "json"
-            self._channels[topic] = self._writer.register_channel(topic, encoding, schema)
-        return self._channels[topic]
+                self._schemas[name] = self._writer.register_schema(
+                    name, "jsonschema", json.dumps(JSON_SCHEMAS[name]).encode())
+        return self._schemas[name]
 
-    def _add(self, topic: str, log_time_ns: int, data: bytes) -> None:
-        self._writer.add_message(self._channel(topic), log_time_ns, data, log_time_ns)
+    def _add(self, topic: str, schema: str, log_time_ns: int, data: bytes) -> None:
+        if topic not in self._channels:
+            encoding = "protobuf" if schema in _PROTOBUF_TYPES else "json"
+            self._channels[topic] = self._writer.register_channel(topic, encoding, self._schema(schema))
+        self._writer.add_message(self._channels[topic], log_time_ns, data, log_time_ns)
         self.message_count += 1
         self._pending_bytes += len(data)
         if (self._pending_bytes >= self._chunk_size
@@ -100,15 +101,18 @@ class FlightLogWriter:
         self._pending_bytes = 0
         self._last_flush = time.monotonic()
 
-    def write_json(self, topic: str, log_time_ns: int, message: dict) -> None:
-        self._add(topic, log_time_ns, json.dumps(message, separators=(",", ":")).encode())
+    def write_json(self, topic: str, log_time_ns: int, message: dict, schema: str | None = None) -> None:
+        """Log a JSON message; the schema defaults to the topic's own (see ``schemas``)."""
+        self._add(topic, schema or TOPIC_SCHEMAS[topic], log_time_ns,
+                  json.dumps(message, separators=(",", ":")).encode())
 
-    def write_image(self, log_time_ns: int, image: np.ndarray | bytes, frame_id: str = "camera") -> None:
+    def write_image(self, log_time_ns: int, image: np.ndarray | bytes, topic: str = TOPIC_CAMERA,
+                    frame_id: str = "camera") -> None:
         """Log a camera frame; ``image`` is RGB pixels (encoded to JPEG) or JPEG bytes."""
         msg = CompressedImage(frame_id=frame_id, format="jpeg")
         msg.timestamp.FromNanoseconds(log_time_ns)
         msg.data = image if isinstance(image, bytes) else encode_jpeg(image, self.jpeg_quality)
-        self._add(TOPIC_CAMERA, log_time_ns, msg.SerializeToString())
+        self._add(topic, "foxglove.CompressedImage", log_time_ns, msg.SerializeToString())
 
     def write_pose(self, log_time_ns: int, position: np.ndarray, attitude: np.ndarray) -> None:
         msg = PoseInFrame(frame_id=WORLD_FRAME)
@@ -117,7 +121,7 @@ class FlightLogWriter:
         p.x, p.y, p.z = (float(v) for v in position)
         q = msg.pose.orientation
         q.x, q.y, q.z, q.w = quaternion_from_rpy(*(float(a) for a in attitude))
-        self._add(TOPIC_POSE, log_time_ns, msg.SerializeToString())
+        self._add(TOPIC_POSE, "foxglove.PoseInFrame", log_time_ns, msg.SerializeToString())
 
     def close(self) -> None:
         if self._closed:
