@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import queue
 import threading
+import warnings
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -33,6 +34,8 @@ from mghdata.target import DESIRED_GOAL, goal_reached
 from mghdata.vehicles.base import ACTION_NAMES, STATE_NAMES
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
+# lerobot's statistics histogram our boolean features and warn about it on every episode.
+warnings.filterwarnings("ignore", message="Converting input from bool", category=RuntimeWarning)
 
 TASK = "Fly to the target on the far wall; centre it and fill the frame height with it."
 GOAL_NAMES = ["visible", "cx", "cy", "size"]
@@ -184,8 +187,10 @@ def _remove_empty_dirs(path: Path) -> None:
 def mcap_to_lerobot(log_path: str | Path, out: str | Path, image_size: int = 64, repo_id: str | None = None,
                     overwrite: bool = False, progress: bool = True, workers: int = 2) -> ConversionSummary:
     """Convert a flight log to a LeRobot dataset at ``out`` (written whole or not at all)."""
+    import datasets
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+    datasets.disable_progress_bars()
     if not 8 <= image_size <= 1024:
         raise BadArgumentError(f"--image-size must be between 8 and 1024, got {image_size}")
     reader = FlightLogReader(log_path)

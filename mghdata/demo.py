@@ -1,0 +1,40 @@
+"""``mghdata demo``: the main job end to end on the built-in simulator.
+
+For now: record simulated expert flights, convert them to a LeRobot dataset and
+summarise it. Later stages (GAN world model, MGH training, evaluation) add
+themselves here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+from mghdata.errors import BadArgumentError
+from mghdata.outputs import check_output, remove_path
+
+
+def run_demo(out: str | Path, samples: int = 2000, seed: int = 1, overwrite: bool = False) -> Iterator[str]:
+    """Run the demo into ``out``; yields progress lines for the terminal."""
+    from dataset_tools.info import format_info, info
+    from mghdata.lerobot_bridge import mcap_to_lerobot
+    from mghdata.pilots import ExpertPilot
+    from mghdata.recorder import RecordBudget, record
+    from mghdata.vehicles.sim import SimQuad
+
+    if samples <= 0:
+        raise BadArgumentError(f"--samples must be positive, got {samples}")
+    out = Path(out)
+    remove_path(check_output(out, overwrite))
+    out.mkdir(parents=True)
+    log = out / "flights" / "room.mcap"
+    yield f"1/3 recording {samples} samples of simulated expert flight -> {log}"
+    summary = record(SimQuad(), ExpertPilot(), log, RecordBudget(samples=samples), seed=seed)
+    yield (f"    {summary.episodes} episodes, {summary.samples} samples, "
+           f"expert success rate {summary.success_rate:.0%}")
+    dataset = out / "datasets" / "room"
+    yield f"2/3 converting to a LeRobot dataset (64x64 images) -> {dataset}"
+    mcap_to_lerobot(log, dataset, image_size=64)
+    yield "3/3 dataset summary"
+    yield format_info(info(dataset))
+    yield f"done: open {log} in Foxglove; load {dataset} with lerobot's LeRobotDataset(repo_id, root=...)"
