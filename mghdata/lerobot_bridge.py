@@ -28,7 +28,7 @@ from mghdata.datasets import LeRobotEpisode, LeRobotFolder
 from mghdata.errors import BadArgumentError, BadInputError
 from mghdata.log.reader import FlightLogReader, LogMessage, decode_image
 from mghdata.log.schemas import TOPIC_ACTION, TOPIC_CAMERA, TOPIC_DETECTION, TOPIC_EPISODE, TOPIC_STATE
-from mghdata.log.writer import FlightLogWriter, encode_jpeg
+from mghdata.log.writer import FlightLogWriter
 from mghdata.outputs import staged_output
 from mghdata.target import DESIRED_GOAL, goal_reached
 from mghdata.vehicles.base import ACTION_NAMES, STATE_NAMES
@@ -301,7 +301,7 @@ def _write_quad_episode(log: FlightLogWriter, episode: LeRobotEpisode, times: li
     dones = a["next.done"].reshape(-1).astype(bool)
     n = len(episode) - 1  # the last frame is the terminal observation
     for k, t in enumerate(times):
-        log.write_image(t, encode_jpeg(episode.images[IMAGE_KEY][k], quality=95))
+        log.write_image(t, episode.images[IMAGE_KEY][k], fmt="png")  # as lossless as the dataset
         state = a["observation.state"][k]
         log.write_json(TOPIC_STATE, t, {"episode": episode.index, "step": k, "velocity": state[:3].tolist(),
                                         "acceleration": state[3:6].tolist()})
@@ -322,9 +322,10 @@ def _write_quad_episode(log: FlightLogWriter, episode: LeRobotEpisode, times: li
 def _write_generic_episode(log: FlightLogWriter, folder: LeRobotFolder, episode: LeRobotEpisode,
                            times: list[int]) -> None:
     names = {key: _names(folder.features[key]) for key in episode.arrays}
+    formats = {key: "png" if folder.features[key]["dtype"] == "image" else "jpeg" for key in episode.images}
     for k, t in enumerate(times):
         for key, frames in episode.images.items():
-            log.write_image(t, frames[k], topic=f"/{key}", frame_id=key)
+            log.write_image(t, frames[k], topic=f"/{key}", frame_id=key, fmt=formats[key])
         for key, values in episode.arrays.items():
             row = np.asarray(values[k]).reshape(-1)
             log.write_json(f"/{key}", t, {"episode": episode.index, "step": k, "names": names[key],

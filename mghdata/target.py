@@ -86,6 +86,8 @@ class TargetDetector:
         # The target is large when it matters (near success it fills the frame); ignoring
         # small candidates keeps detection fast on the busy wall posters.
         params.minMarkerPerimeterRate = 0.1
+        # At success the marker fills the frame height, its edges a pixel or two from the border.
+        params.minDistanceToBorder = 1
         self._detector = cv2.aruco.ArucoDetector(
             cv2.aruco.getPredefinedDictionary(ARUCO_DICTIONARY), params
         )
@@ -102,7 +104,7 @@ class TargetDetector:
             if marker_id == TARGET_MARKER_ID:
                 pts = quad.reshape(4, 2)
                 h, w = gray.shape
-                centre = pts.mean(axis=0)
+                centre = pts.mean(axis=0) + 0.5  # OpenCV puts pixel centres on integers
                 size = (pts[:, 1].max() - pts[:, 1].min()) / h
                 return TargetLabel(True, float(centre[0] / w), float(centre[1] / h), float(size))
         return TargetLabel(False)

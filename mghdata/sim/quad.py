@@ -16,6 +16,7 @@ import numpy as np
 from mghdata.sim.room import rotation_from_rpy
 
 GRAVITY = 9.81
+_YAW_SUBSTEP = 0.02
 
 
 @dataclass(frozen=True)
@@ -77,9 +78,18 @@ class QuadDynamics:
         return np.array([c * body[0] - si * body[1], si * body[0] + c * body[1], body[2]]) + self.wind
 
     def advance(self, dt: float) -> None:
-        """Propagate ``dt`` seconds under the current command (closed form)."""
+        """Propagate ``dt`` seconds under the current command.
+
+        Exact in closed form while the heading holds; a yawing command turns the
+        velocity set-point with it, so then the step is cut into pieces of at most 20 ms.
+        """
         if dt <= 0:
             return
+        pieces = int(np.ceil(dt / _YAW_SUBSTEP)) if self.command[3] != 0 else 1
+        for _ in range(pieces):
+            self._advance_held_heading(dt / pieces)
+
+    def _advance_held_heading(self, dt: float) -> None:
         tau = self.spec.velocity_time_constant
         target = self._commanded_velocity()
         decay = np.exp(-dt / tau)

@@ -1,0 +1,48 @@
+"""Shared fixtures: a small simulated flight log and its LeRobot dataset, made once per session."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import cv2
+import pytest
+
+# Hugging Face must never reach the network, and its caches stay out of the home folder.
+os.environ["HF_HUB_OFFLINE"] = "1"
+os.environ.setdefault("HF_HOME", tempfile.mkdtemp(prefix="mghdata-hf-"))
+cv2.setNumThreads(1)
+
+SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+def shared_data(*parts: str) -> Path:
+    """A third-party sample file; skips (with the reason) where shared/ is not beside the checkout."""
+    path = SHARED_DATA.joinpath(*parts)
+    if not path.exists():
+        pytest.skip(f"third-party sample {path} is not present")
+    return path
+
+
+@pytest.fixture(scope="session")
+def sim_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Eight expert episodes at 160x120, 10 fps camera (two frames per control tick)."""
+    from mghdata.pilots import ExpertPilot
+    from mghdata.recorder import RecordBudget, record
+    from mghdata.sim.room import CameraSpec
+    from mghdata.vehicles.sim import SimConfig, SimQuad
+
+    path = tmp_path_factory.mktemp("logs") / "room.mcap"
+    vehicle = SimQuad(SimConfig(camera=CameraSpec(160, 120), camera_fps=10.0))
+    record(vehicle, ExpertPilot(), path, RecordBudget(episodes=8), seed=5, progress=False)
+    return path
+
+
+@pytest.fixture(scope="session")
+def quad_dataset(sim_log: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from mghdata.lerobot_bridge import mcap_to_lerobot
+
+    out = tmp_path_factory.mktemp("datasets") / "room"
+    mcap_to_lerobot(sim_log, out, image_size=32, progress=False)
+    return out
