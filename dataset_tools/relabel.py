@@ -83,7 +83,7 @@ def relabel_dataset(path: str | Path, out: str | Path, overwrite: bool = False) 
         columns["next.reward"].append(next_success.astype(np.float32)[:, None])
         columns["next.done"].append((next_success | (old_done & ~old_success))[:, None])
         flipped += int(np.sum(next_success != old_success))
-    values = {k: (np.concatenate(v), features[k]) for k, v in columns.items()}
+    values = {k: (_rows(np.concatenate(v)), features[k]) for k, v in columns.items()}
     with staged_output(out, overwrite) as staging:
         stripped = staging.with_name(staging.name + ".stripped")
         shutil.rmtree(stripped, ignore_errors=True)
@@ -96,3 +96,11 @@ def relabel_dataset(path: str | Path, out: str | Path, overwrite: bool = False) 
     return {"frames": int(sum(len(v) for v in columns["next.reward"])), "success_changed": flipped,
             "path": str(out)}
 
+
+def _rows(array: np.ndarray) -> np.ndarray:
+    """A (N, D) array as N row arrays: the shape lerobot's ``modify_features`` stores per frame."""
+    if array.ndim == 1 or array.shape[1] == 1:
+        return array
+    rows = np.empty(len(array), dtype=object)
+    rows[:] = list(array)
+    return rows

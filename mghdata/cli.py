@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import sys
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -27,11 +27,11 @@ Overwrite = Annotated[bool, typer.Option("--overwrite", help="Replace an existin
 Output = Annotated[Path, typer.Option("-o", "--output", help="Output path.")]
 
 
-class Source(str, Enum):
+class Source(StrEnum):
     sim = "sim"
 
 
-class Format(str, Enum):
+class Format(StrEnum):
     lerobot = "lerobot"
     mcap = "mcap"
 
@@ -86,7 +86,8 @@ def record(
 
     from mghdata.outputs import check_output, remove_path
     from mghdata.pilots import make_pilot
-    from mghdata.recorder import RecordBudget, record as run_record
+    from mghdata.recorder import RecordBudget
+    from mghdata.recorder import record as run_record
     from mghdata.sim.quad import QuadSpec
     from mghdata.sim.room import CameraSpec
     from mghdata.vehicles.sim import SimConfig, SimQuad
@@ -116,7 +117,8 @@ def info(path: Annotated[Path, typer.Argument(help="An MCAP file or a LeRobot da
 
     Example: `mghdata info flights/room.mcap`
     """
-    from dataset_tools.info import format_info, info as run_info
+    from dataset_tools.info import format_info
+    from dataset_tools.info import info as run_info
 
     summary = run_info(path)
     typer.echo(json.dumps(summary, indent=2, default=str) if as_json else format_info(summary))

@@ -3,8 +3,8 @@
 Per control tick it logs the camera frames since the last tick, the telemetry,
 the pose, the target label of the latest frame, and the pilot's action. One
 *sample* is one control step (observation, action, next observation), the unit
-of the paper's 2K/5K/8K/10K datasets. Ctrl-C and SIGTERM finish the file cleanly;
-the episode in progress ends with outcome ``interrupted``.
+of the paper's 2K/5K/8K/10K datasets. Ctrl-C and SIGTERM stop after the tick in progress
+and close the file cleanly; the episode in progress ends with outcome ``interrupted``.
 """
 
 from __future__ import annotations
@@ -21,8 +21,9 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from mghdata import __version__
 from mghdata.errors import BadArgumentError
+from mghdata.log.reader import decode_image
 from mghdata.log.schemas import TOPIC_ACTION, TOPIC_DETECTION, TOPIC_EPISODE, TOPIC_STATE
-from mghdata.log.writer import FlightLogWriter
+from mghdata.log.writer import FlightLogWriter, encode_image
 from mghdata.pilots import Pilot
 from mghdata.target import DESIRED_GOAL, TargetDetector, goal_reached
 from mghdata.vehicles.base import ACTION_NAMES, STATE_NAMES, Observation, Vehicle
@@ -61,21 +62,33 @@ class RecordSummary:
         return self.outcomes["success"] / self.episodes if self.episodes else 0.0
 
 
-@contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """Treat SIGTERM like Ctrl-C so both close the log cleanly."""
-    def handler(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
+class _StopRequest:
+    """Ctrl-C and SIGTERM ask the recorder to stop after the tick in progress.
 
-    try:
-        previous = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread: leave signals alone
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    Stopping only between ticks keeps every logged observation whole (state,
+    label and frames together). A second Ctrl-C stops at once.
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: dict[int, object] = {}
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.requested and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __enter__(self) -> _StopRequest:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._previous[sig] = signal.signal(sig, self._handle)
+            except ValueError:  # not the main thread: leave signals alone
+                break
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
 
 
 class Recorder:
@@ -86,9 +99,14 @@ class Recorder:
         self.detector = detector or TargetDetector()
 
     def observation(self, obs: Observation, episode: int, step: int) -> bool:
-        """Label and log one observation; return whether it is a success."""
+        """Label and log one observation; return whether it is a success.
+
+        The label is detected on the frame as logged (decoded from its JPEG), so
+        ``dataset relabel`` reproduces every label of a recording exactly.
+        """
         for frame in obs.frames:
-            self.log.write_image(frame.timestamp_ns, frame.image)
+            jpeg = encode_image(frame.image, quality=self.log.jpeg_quality)
+            self.log.write_image(frame.timestamp_ns, jpeg)
         t = obs.timestamp_ns
         state = {"episode": episode, "step": step, "velocity": obs.state[:3].tolist(),
                  "acceleration": obs.state[3:6].tolist(), "collided": obs.collided}
@@ -101,7 +119,7 @@ class Recorder:
         if obs.extras:
             state["extras"] = obs.extras
         self.log.write_json(TOPIC_STATE, t, state)
-        obs.label = self.detector.detect(obs.image)
+        obs.label = self.detector.detect(decode_image(jpeg))
         success = bool(goal_reached(obs.label.as_goal(), DESIRED_GOAL))
         self.log.write_json(TOPIC_DETECTION, t, {
             "episode": episode, "step": step, "visible": obs.label.visible,
@@ -137,13 +155,13 @@ def record(vehicle: Vehicle, pilot: Pilot, path: str | Path, budget: RecordBudge
     """Fly episodes until the budget is spent; always leaves a finished MCAP at ``path``."""
     summary = RecordSummary(Path(path))
     meta = recording_metadata(vehicle, pilot, source, seed, budget)
-    with FlightLogWriter(path, meta) as log, _sigterm_as_interrupt(), _progress(budget, progress) as bar:
+    with FlightLogWriter(path, meta) as log, _StopRequest() as stop, _progress(budget, progress) as bar:
         recorder = Recorder(log)
         start_ns: int | None = None
         episode = t = 0
         in_progress = False
         try:
-            while not _spent(budget, summary, start_ns, t):
+            while not _spent(budget, summary, start_ns, t) and not stop.requested:
                 episode_seed = None if seed is None else seed * 1_000_003 + episode
                 pilot.reset(episode_seed)
                 obs = vehicle.start_episode(episode_seed)
@@ -166,6 +184,9 @@ def record(vehicle: Vehicle, pilot: Pilot, path: str | Path, budget: RecordBudge
                     if success or obs.collided:
                         outcome = "success" if success else "collision"
                         break
+                    if stop.requested:
+                        outcome = "interrupted"
+                        break
                 vehicle.end_episode()
                 recorder.episode_event(t, episode, "end", outcome=outcome, steps=step + 1)
                 in_progress = False
@@ -173,6 +194,7 @@ def record(vehicle: Vehicle, pilot: Pilot, path: str | Path, budget: RecordBudge
                 summary.outcomes[outcome] += 1
                 bar.advance(budget, episodes=1)
                 episode += 1
+            summary.interrupted = stop.requested
         except KeyboardInterrupt:
             summary.interrupted = True
             if in_progress:

@@ -30,7 +30,9 @@ def test_raycast_and_face_warping_render_the_same_room() -> None:
     position = np.array([1.2, 0.3, 1.0])
     raycast = RENDERER._raycast(camera, position, R, level=4).astype(float)
     warped = RENDERER._warp_faces(camera, position, R).astype(float)
-    blur = (lambda im: cv2.GaussianBlur(im, (5, 5), 1.5))
+    def blur(im: np.ndarray) -> np.ndarray:
+        return cv2.GaussianBlur(im, (5, 5), 1.5)
+
     assert np.abs(blur(raycast) - blur(warped)).mean() < 12
     # and both differ a lot from a view elsewhere, so the comparison means something
     other = RENDERER._raycast(camera, np.array([3.5, -1.0, 0.5]), R, level=4).astype(float)
