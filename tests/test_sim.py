@@ -122,7 +122,7 @@ def test_simulator_is_deterministic_for_a_seed() -> None:
 
     (img_a, state_a), (img_b, state_b), (img_c, state_c) = fly(3), fly(3), fly(4)
     assert np.array_equal(img_a, img_b) and np.array_equal(state_a, state_b)
-    assert not np.array_equal(state_a, state_c)
+    assert not np.array_equal(state_a, state_c) and not np.array_equal(img_a, img_c)
 
 
 def test_leaving_the_room_is_a_collision() -> None:
