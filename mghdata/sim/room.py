@@ -177,12 +177,12 @@ class RoomRenderer:
         self._uv = np.stack([np.column_stack([f.u, f.v]) for f in self.faces])  # (6, 3, 2)
         self._box_lo = np.array([[0.0], [-spec.width / 2], [0.0]], np.float32)
         self._box_hi = np.array([[spec.length], [spec.width / 2], [spec.height]], np.float32)
-        # Face hit by a ray leaving along axis (x, y, z) towards its low / high side.
-        self._face_of_axis = np.array([[1, 0], [3, 2], [4, 5]])
-        # Each face's texture (u, v) as sign * world[axis] + shift, for the ray caster.
-        self._tex_axis = np.array([[int(np.argmax(np.abs(f.u))), int(np.argmax(np.abs(f.v)))] for f in self.faces])
-        self._tex_sign = np.array([[f.u.sum(), f.v.sum()] for f in self.faces], np.float32)
-        self._tex_shift = np.array([[-f.u @ f.origin, -f.v @ f.origin] for f in self.faces], np.float32)
+        # Face hit by a ray leaving along axis a (x, y, z) towards its low (0) / high (1) side: [2a + side].
+        self._face_of_axis_flat = np.array([1, 0, 3, 2, 4, 5])
+        # Each face's texture (u, v) as sign * world[axis] + shift, for the ray caster; rows u, v.
+        self._tex_axis = np.array([[int(np.argmax(np.abs(getattr(f, k)))) for f in self.faces] for k in "uv"])
+        self._tex_sign = np.array([[getattr(f, k).sum() for f in self.faces] for k in "uv"], np.float32)
+        self._tex_shift = np.array([[-getattr(f, k) @ f.origin for f in self.faces] for k in "uv"], np.float32)
         self._cols = np.arange(0)
         self._atlases: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._ray_cache: dict[CameraSpec, np.ndarray] = {}
@@ -201,11 +201,8 @@ class RoomRenderer:
         Small frames (training size) are ray cast through a texture atlas in one
         ``cv2.remap``; large ones warp each face, whose cost grows with the faces, not the pixels.
         """
-        K = camera.intrinsics()
-        focal = min(K[0, 0], K[1, 1])
-        level = int(np.argmin([abs(np.log(p / (focal / 1.5))) for p in _TEXTURE_LEVELS_PX_PER_M]))
         if camera.width * camera.height <= _RAYCAST_MAX_PIXELS:
-            return self._raycast(camera, position, rotation, level)
+            return self._raycast(camera, position, rotation, _texture_level(camera))
         return self._warp_faces(camera, position, rotation)
 
     def _atlas(self, level: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -218,7 +215,7 @@ class RoomRenderer:
             atlas = np.zeros((height, int(offsets[-1]) + textures[-1].shape[1], 3), np.uint8)
             for x, t in zip(offsets.astype(int), textures):
                 atlas[:t.shape[0], x:x + t.shape[1]] = t
-            limits = np.array([[t.shape[1] - 2, t.shape[0] - 2] for t in textures], np.float32)
+            limits = np.array([[t.shape[1] - 2 for t in textures], [t.shape[0] - 2 for t in textures]], np.float32)
             self._atlases[level] = (atlas, offsets, limits)
         return self._atlases[level]
 
@@ -235,24 +232,31 @@ class RoomRenderer:
         return self._ray_cache[camera]
 
     def _raycast(self, camera: CameraSpec, position: np.ndarray, rotation: np.ndarray, level: int) -> np.ndarray:
+        # Written for numpy's per-call overhead at 4096 pixels: only 1-D gathers (np.take on
+        # flat arrays), no argmin over a short axis, no (N, k) fancy indexing.
         ppm = _TEXTURE_LEVELS_PX_PER_M[level]
         atlas, offsets, limits = self._atlas(level)
         rays = rotation.astype(np.float32) @ self._rays(camera)  # (3, N) world directions
+        n = rays.shape[1]
         p = position.astype(np.float32)[:, None]
         with np.errstate(divide="ignore", invalid="ignore"):
             inverse = 1.0 / rays
             # From inside the box each axis has one exit plane ahead: the larger of the two t.
             t_axis = np.maximum((self._box_hi - p) * inverse, (self._box_lo - p) * inverse)
-        axis = np.argmin(t_axis, axis=0)
-        cols = self._cols[: rays.shape[1]]
-        face = self._face_of_axis[axis, (rays[axis, cols] > 0).view(np.uint8)]
-        hit = p + t_axis[axis, cols] * rays
+        x_or_y = t_axis[1] < t_axis[0]
+        axis = np.where(t_axis[2] < np.minimum(t_axis[0], t_axis[1]), 2, x_or_y).astype(np.intp)
+        cols = self._cols[:n]
+        ahead = np.take(rays, axis * n + cols) > 0  # (axis, pixel) of a flattened (3, N) array
+        face = np.take(self._face_of_axis_flat, 2 * axis + ahead)
+        hit = p + t_axis.min(axis=0) * rays
         # Faces are axis-aligned: a texture coordinate is one world coordinate, signed and shifted.
-        tex_u = (self._tex_sign[face, 0] * hit[self._tex_axis[face, 0], cols] + self._tex_shift[face, 0]) * ppm
-        tex_v = (self._tex_sign[face, 1] * hit[self._tex_axis[face, 1], cols] + self._tex_shift[face, 1]) * ppm
-        lim = limits[face]
-        map_x = np.clip(tex_u, 0, lim[:, 0]) + offsets[face] + 0.5  # +1 rim, -0.5 pixel centre
-        map_y = np.clip(tex_v, 0, lim[:, 1]) + 0.5
+        u_axis, v_axis = np.take(self._tex_axis[0], face), np.take(self._tex_axis[1], face)
+        tex_u = (np.take(self._tex_sign[0], face) * np.take(hit, u_axis * n + cols)
+                 + np.take(self._tex_shift[0], face)) * ppm
+        tex_v = (np.take(self._tex_sign[1], face) * np.take(hit, v_axis * n + cols)
+                 + np.take(self._tex_shift[1], face)) * ppm
+        map_x = np.clip(tex_u, 0, np.take(limits[0], face)) + np.take(offsets, face) + 0.5  # +1 rim, -0.5 centre
+        map_y = np.clip(tex_v, 0, np.take(limits[1], face)) + 0.5
         shape = (camera.height, camera.width)
         return cv2.remap(atlas, map_x.reshape(shape), map_y.reshape(shape), cv2.INTER_LINEAR,
                          borderMode=cv2.BORDER_REPLICATE)
@@ -311,6 +315,14 @@ class RoomRenderer:
         cx, cy = pix.mean(axis=0)
         size = (pix[:, 1].max() - pix[:, 1].min()) / camera.height
         return np.array([1.0, cx / camera.width, cy / camera.height, size], np.float32)
+
+
+@functools.lru_cache(maxsize=16)
+def _texture_level(camera: CameraSpec) -> int:
+    """One pyramid level for a whole small frame: texels matching the pixels at ~1.5 m."""
+    K = camera.intrinsics()
+    focal = min(K[0, 0], K[1, 1])
+    return int(np.argmin([abs(np.log(p / (focal / 1.5))) for p in _TEXTURE_LEVELS_PX_PER_M]))
 
 
 def _mip_level(inverse: np.ndarray, x: float, y: float) -> int:
