@@ -185,7 +185,8 @@ def _remove_empty_dirs(path: Path) -> None:
 
 
 def mcap_to_lerobot(log_path: str | Path, out: str | Path, image_size: int = 64, repo_id: str | None = None,
-                    overwrite: bool = False, progress: bool = True, workers: int = 2) -> ConversionSummary:
+                    overwrite: bool = False, progress: bool = True, workers: int = 2,
+                    image_writer_threads: int = 0) -> ConversionSummary:
     """Convert a flight log to a LeRobot dataset at ``out`` (written whole or not at all)."""
     import datasets
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -204,7 +205,8 @@ def mcap_to_lerobot(log_path: str | Path, out: str | Path, image_size: int = 64,
         task = bar.add_task("converting episodes", total=None)
         dataset = LeRobotDataset.create(
             repo_id=repo_id or f"mghdata/{out.name}", fps=fps, features=quad_features(image_size, action_dim),
-            root=staging, robot_type=recording.get("vehicle", "quadcopter"), use_videos=False)
+            root=staging, robot_type=recording.get("vehicle", "quadcopter"), use_videos=False,
+            image_writer_threads=image_writer_threads)
         for episode, images in _prepared_episodes(reader, image_size, workers):
             n = min(len(episode.actions), len(episode.states) - 1, len(episode.goals) - 1)
             if n < 1:

@@ -1,0 +1,2 @@
+"""Evaluation (DESIGN.md): homography similarity, closed-loop policy evaluation, tactical and coverage
+metrics, plots and HTML reports."""
