@@ -20,7 +20,7 @@ def run_demo(out: str | Path, samples: int = 2000, seed: int = 1, overwrite: boo
     from mghdata.lerobot_bridge import mcap_to_lerobot
     from mghdata.pilots import ExpertPilot
     from mghdata.recorder import RecordBudget, record
-    from mghdata.vehicles.sim import SimQuad
+    from mghdata.vehicles.sim import SimConfig, SimQuad
 
     if samples <= 0:
         raise BadArgumentError(f"--samples must be positive, got {samples}")
@@ -29,7 +29,8 @@ def run_demo(out: str | Path, samples: int = 2000, seed: int = 1, overwrite: boo
     out.mkdir(parents=True)
     log = out / "flights" / "room.mcap"
     yield f"1/3 recording {samples} samples of simulated expert flight -> {log}"
-    summary = record(SimQuad(), ExpertPilot(), log, RecordBudget(samples=samples), seed=seed)
+    vehicle = SimQuad(SimConfig(camera_fps=5.0))  # one 320x240 frame per control tick keeps the demo light
+    summary = record(vehicle, ExpertPilot(), log, RecordBudget(samples=samples), seed=seed)
     yield (f"    {summary.episodes} episodes, {summary.samples} samples, "
            f"expert success rate {summary.success_rate:.0%}")
     dataset = out / "datasets" / "room"
