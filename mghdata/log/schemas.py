@@ -18,6 +18,9 @@ RECORDING_METADATA = "mghdata.recording"
 WORLD_FRAME = "room"
 
 _vec = {"type": "array", "items": {"type": "number"}}
+# Every per-tick message says which episode and control step it belongs to.
+_tick = {"episode": {"type": "integer"}, "step": {"type": "integer"}}
+_named_values = {"names": {"type": "array", "items": {"type": "string"}}, "values": _vec}
 
 JSON_SCHEMAS: dict[str, dict] = {
     "mghdata.VehicleState": {
@@ -25,8 +28,7 @@ JSON_SCHEMAS: dict[str, dict] = {
         "description": "Telemetry at a control tick. SI units, body frame FLU, world frame ENU.",
         "type": "object",
         "properties": {
-            "episode": {"type": "integer"},
-            "step": {"type": "integer"},
+            **_tick,
             "velocity": {**_vec, "description": "IMU body-frame velocity, m/s"},
             "acceleration": {**_vec, "description": "IMU body-frame acceleration, m/s^2"},
             "position": {**_vec, "description": "world position, m (where known)"},
@@ -40,12 +42,7 @@ JSON_SCHEMAS: dict[str, dict] = {
         "title": "mghdata.Action",
         "description": "A pilot command, normalised to [-1, 1] (Tello rc semantics).",
         "type": "object",
-        "properties": {
-            "episode": {"type": "integer"},
-            "step": {"type": "integer"},
-            "names": {"type": "array", "items": {"type": "string"}},
-            "values": _vec,
-        },
+        "properties": {**_tick, **_named_values},
         "required": ["episode", "step", "names", "values"],
     },
     "mghdata.TargetDetection": {
@@ -53,8 +50,7 @@ JSON_SCHEMAS: dict[str, dict] = {
         "description": "Target label of the frame seen at a control tick; reward is the sparse success reward.",
         "type": "object",
         "properties": {
-            "episode": {"type": "integer"},
-            "step": {"type": "integer"},
+            **_tick,
             "visible": {"type": "boolean"},
             "center": _vec,
             "size": {"type": "number"},
@@ -81,12 +77,7 @@ JSON_SCHEMAS: dict[str, dict] = {
         "title": "mghdata.Vector",
         "description": "A named numeric vector: a LeRobot feature with no mghdata topic of its own.",
         "type": "object",
-        "properties": {
-            "episode": {"type": "integer"},
-            "step": {"type": "integer"},
-            "names": {"type": "array", "items": {"type": "string"}},
-            "values": _vec,
-        },
+        "properties": {**_tick, **_named_values},
         "required": ["values"],
     },
 }
