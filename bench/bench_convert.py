@@ -64,7 +64,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--samples", type=int, default=2000)
     parser.add_argument("--camera", default="320x240")
-    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     datasets.disable_progress_bars()
     width, height = (int(v) for v in args.camera.split("x"))
@@ -81,7 +81,10 @@ def main() -> None:
             assert n_floor == n_ours
             rows.append({"repeat": repeat, "frames": n_ours, "floor_s": t_floor, "ours_s": t_ours,
                          "floor_fps": n_floor / t_floor, "ours_fps": n_ours / t_ours, "ours/floor": t_ours / t_floor})
-    report("bench_convert", rows, {"camera": args.camera, "target": "ours/floor <= 1.25"})
+    ratios = sorted(r["ours/floor"] for r in rows)
+    report("bench_convert", rows, {"camera": args.camera, "target": "ours/floor <= 1.25",
+                                   "median ours/floor": ratios[len(ratios) // 2]})
+    print(f"median ours/floor: {ratios[len(ratios) // 2]:.2f}")
 
 
 if __name__ == "__main__":

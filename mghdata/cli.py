@@ -96,7 +96,8 @@ def record(
     width, height = _camera_size(camera_size)
     try:
         config = SimConfig(quad=replace(QuadSpec(), wind_speed=wind, wind_gust=gust),
-                           camera=CameraSpec(width, height), camera_fps=camera_fps)
+                           camera=CameraSpec(width, height), camera_fps=camera_fps,
+                           realtime=pilot == "keyboard")  # a person flies at the speed of the clock
     except ValueError as exc:
         raise BadArgumentError(str(exc)) from None
     remove_path(check_output(output, overwrite))

@@ -185,7 +185,7 @@ def _remove_empty_dirs(path: Path) -> None:
 
 
 def mcap_to_lerobot(log_path: str | Path, out: str | Path, image_size: int = 64, repo_id: str | None = None,
-                    overwrite: bool = False, progress: bool = True, workers: int = 2,
+                    overwrite: bool = False, progress: bool = True, workers: int = 1,
                     image_writer_threads: int = 0) -> ConversionSummary:
     """Convert a flight log to a LeRobot dataset at ``out`` (written whole or not at all)."""
     import datasets

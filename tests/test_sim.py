@@ -147,3 +147,14 @@ def test_camera_frames_per_tick_follow_the_camera_rate() -> None:
     assert np.allclose(np.diff([first.timestamp_ns, *times]), 200_000_000 / 3, atol=1)
     with pytest.raises(ValueError):
         SimConfig(camera_fps=7.0)
+
+
+def test_realtime_simulation_keeps_to_the_clock() -> None:
+    import time
+
+    sim = SimQuad(SimConfig(camera=CameraSpec(16, 16), camera_fps=5.0, realtime=True))
+    sim.start_episode(0)
+    start = time.perf_counter()
+    for _ in range(3):
+        sim.observe()
+    assert 0.55 <= time.perf_counter() - start < 1.0  # three 0.2 s ticks

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -35,6 +36,8 @@ class SimConfig:
     camera_fps: float = 15.0
     control_rate_hz: float = 5.0
     start: StartPoses = field(default_factory=StartPoses)
+    realtime: bool = False
+    """Pace the simulation to the wall clock (for a person at the sticks); otherwise as fast as it goes."""
 
     def __post_init__(self) -> None:
         ratio = self.camera_fps / self.control_rate_hz
@@ -59,6 +62,7 @@ class SimQuad(Vehicle):
         self._frames_per_tick = round(config.camera_fps / config.control_rate_hz)
         self._now_ns = _NS  # log times start at 1 s of simulated time
         self._pending: tuple[int, np.ndarray] | None = None
+        self._wall_anchor = (time.perf_counter(), self._now_ns)
 
     def start_episode(self, seed: int | None = None) -> Observation:
         if seed is not None:
@@ -68,6 +72,7 @@ class SimQuad(Vehicle):
         self.dynamics.reset(position, yaw)
         self._pending = None
         self._now_ns += self._tick_ns
+        self._wall_anchor = (time.perf_counter(), self._now_ns)
         return self._observation([self._frame()])
 
     def command(self, action: np.ndarray) -> None:
@@ -78,6 +83,9 @@ class SimQuad(Vehicle):
         self._pending = (self._now_ns + latency_ns, action)
 
     def observe(self) -> Observation:
+        if self.config.realtime:
+            wall0, sim0 = self._wall_anchor
+            time.sleep(max(0.0, (self._now_ns + self._tick_ns - sim0) / _NS - (time.perf_counter() - wall0)))
         frames = []
         tick_start, step_ns = self._now_ns, self._tick_ns // self._frames_per_tick
         for j in range(1, self._frames_per_tick + 1):
