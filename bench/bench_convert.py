@@ -21,7 +21,7 @@ import datasets
 import numpy as np
 
 from _common import report
-from mghdata.lerobot_bridge import TASK, IMAGE_KEY, iter_log_episodes, mcap_to_lerobot, quad_features
+from mghdata.lerobot_bridge import IMAGE_KEY, TASK, iter_log_episodes, mcap_to_lerobot, quad_features
 from mghdata.log.reader import FlightLogReader, decode_image
 from mghdata.pilots import ExpertPilot
 from mghdata.recorder import RecordBudget, record

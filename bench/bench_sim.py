@@ -44,7 +44,12 @@ def vehicle_steps_per_second(width: int, height: int, steps: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=4000)
+    parser.add_argument("--repeats", type=int, default=3, help="the table shows the median of the repeats")
     args = parser.parse_args()
+
+    def median(measure, *a) -> float:
+        return float(np.median([measure(*a) for _ in range(args.repeats)]))
+
     core = pin_to_one_core()
     rows = []
     for threads in (0, 1):
@@ -52,11 +57,11 @@ def main() -> None:
         label = "opencv threads=1" if threads else "opencv default threads"
         for policy in ("hover", "random"):
             rows.append({"what": f"QuadRoom-v0 env.step 64x64, {policy}", "opencv": label,
-                         "steps_per_s": env_steps_per_second(args.steps, policy)})
+                         "steps_per_s": median(env_steps_per_second, args.steps, policy)})
     cv2.setNumThreads(1)
     for w, h, n in ((320, 240, args.steps // 4), (960, 720, args.steps // 20)):
         rows.append({"what": f"SimQuad step + render {w}x{h}", "opencv": "opencv threads=1",
-                     "steps_per_s": vehicle_steps_per_second(w, h, n)})
+                     "steps_per_s": median(vehicle_steps_per_second, w, h, n)})
     report("bench_sim", rows, {"core": core, "target": ">= 2000 steps/s at 64x64 on one core"})
 
 

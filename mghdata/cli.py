@@ -281,6 +281,9 @@ def recover(path: Annotated[Path, typer.Argument(help="An MCAP file cut short (e
 
 def main() -> None:
     """Entry point: one line for user errors, 130 for Ctrl-C, tracebacks only for bugs."""
+    import cv2
+
+    cv2.setNumThreads(1)  # OpenCV's thread pool only costs on the small images the simulator renders
     try:
         code = app(standalone_mode=False)
     except MghdataError as exc:

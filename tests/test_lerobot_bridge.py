@@ -8,8 +8,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from conftest import shared_data
 
+from conftest import shared_data
 from mghdata.errors import BadArgumentError, BadInputError, OutputExistsError
 from mghdata.lerobot_bridge import lerobot_to_mcap, mcap_to_lerobot
 from mghdata.log.reader import FlightLogReader

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import shared_data
 from mcap.reader import make_reader
 
+from conftest import shared_data
 from dataset_tools.info import info
 from dataset_tools.recover import recover
 from dataset_tools.validate import validate
