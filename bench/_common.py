@@ -33,4 +33,4 @@ def report(name: str, rows: list[dict], notes: dict | None = None) -> None:
 
 
 def _fmt(value: object) -> str:
-    return f"{value:,.1f}" if isinstance(value, float) else str(value)
+    return f"{value:,.2f}" if isinstance(value, float) else str(value)

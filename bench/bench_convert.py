@@ -4,7 +4,7 @@ The floor is lerobot's own cost for these frames: ``LeRobotDataset.create``,
 ``add_frame`` per frame, ``save_episode`` per episode and ``finalize``, fed with
 frames already decoded and resized in memory. Ours additionally reads the MCAP,
 decompresses chunks and decodes and resizes every JPEG, overlapped with lerobot's
-writing on a second thread.
+writing on a second thread; "decode_then_write" is the same work done one after the other.
 
 Usage: python bench/bench_convert.py [--samples 2000] [--camera 320x240]
 """
@@ -29,14 +29,16 @@ from mghdata.sim.room import CameraSpec
 from mghdata.vehicles.sim import SimConfig, SimQuad
 
 
-def floor(log: Path, out: Path) -> tuple[float, int]:
-    """lerobot alone: the same frames, pre-decoded, written the same way."""
+def floor(log: Path, out: Path) -> tuple[float, float, int]:
+    """lerobot alone: the same frames, pre-decoded, written the same way; returns (decode_s, write_s, frames)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+    decode_start = time.perf_counter()
     episodes = []
     for ep in iter_log_episodes(FlightLogReader(log)):
         images = [cv2.resize(decode_image(j), (64, 64), interpolation=cv2.INTER_AREA) for j in ep.jpegs]
         episodes.append((ep, images))
+    decode_s = time.perf_counter() - decode_start
     start = time.perf_counter()
     ds = LeRobotDataset.create(repo_id="bench/floor", fps=5, features=quad_features(64), root=out, use_videos=False)
     frames = 0
@@ -51,7 +53,7 @@ def floor(log: Path, out: Path) -> tuple[float, int]:
             frames += 1
         ds.save_episode()
     ds.finalize()
-    return time.perf_counter() - start, frames
+    return decode_s, time.perf_counter() - start, frames
 
 
 def ours(log: Path, out: Path) -> tuple[float, int]:
@@ -76,11 +78,13 @@ def main() -> None:
         ours(log, tmp / "warmup")  # imports and first-use costs out of the measurement
         rows = []
         for repeat in range(args.repeats):
-            t_floor, n_floor = floor(log, tmp / f"floor{repeat}")
+            t_decode, t_floor, n_floor = floor(log, tmp / f"floor{repeat}")
             t_ours, n_ours = ours(log, tmp / f"ours{repeat}")
             assert n_floor == n_ours
             rows.append({"repeat": repeat, "frames": n_ours, "floor_s": t_floor, "ours_s": t_ours,
-                         "floor_fps": n_floor / t_floor, "ours_fps": n_ours / t_ours, "ours/floor": t_ours / t_floor})
+                         "decode_then_write_s": t_decode + t_floor, "floor_fps": n_floor / t_floor,
+                         "ours_fps": n_ours / t_ours, "ours/floor": t_ours / t_floor,
+                         "ours/decode_then_write": t_ours / (t_decode + t_floor)})
     ratios = sorted(r["ours/floor"] for r in rows)
     report("bench_convert", rows, {"camera": args.camera, "target": "ours/floor <= 1.25",
                                    "median ours/floor": ratios[len(ratios) // 2]})
