@@ -25,7 +25,7 @@ from mghdata.log.reader import decode_image
 from mghdata.log.schemas import TOPIC_ACTION, TOPIC_DETECTION, TOPIC_EPISODE, TOPIC_STATE
 from mghdata.log.writer import FlightLogWriter, encode_image
 from mghdata.pilots import Pilot
-from mghdata.target import DESIRED_GOAL, TargetDetector, goal_reached
+from mghdata.target import DESIRED_GOAL, TargetDetector, TargetLabel, goal_reached
 from mghdata.vehicles.base import ACTION_NAMES, STATE_NAMES, Observation, Vehicle
 
 
@@ -97,6 +97,7 @@ class Recorder:
     def __init__(self, log: FlightLogWriter, detector: TargetDetector | None = None) -> None:
         self.log = log
         self.detector = detector or TargetDetector()
+        self._latest_jpeg: bytes | None = None  # a tick without a new frame is labelled on the last one
 
     def observation(self, obs: Observation, episode: int, step: int) -> bool:
         """Label and log one observation; return whether it is a success.
@@ -105,8 +106,8 @@ class Recorder:
         ``dataset relabel`` reproduces every label of a recording exactly.
         """
         for frame in obs.frames:
-            jpeg = encode_image(frame.image, quality=self.log.jpeg_quality)
-            self.log.write_image(frame.timestamp_ns, jpeg)
+            self._latest_jpeg = encode_image(frame.image, quality=self.log.jpeg_quality)
+            self.log.write_image(frame.timestamp_ns, self._latest_jpeg)
         t = obs.timestamp_ns
         state = {"episode": episode, "step": step, "velocity": obs.state[:3].tolist(),
                  "acceleration": obs.state[3:6].tolist(), "collided": obs.collided}
@@ -119,7 +120,8 @@ class Recorder:
         if obs.extras:
             state["extras"] = obs.extras
         self.log.write_json(TOPIC_STATE, t, state)
-        obs.label = self.detector.detect(decode_image(jpeg))
+        obs.label = (TargetLabel(False) if self._latest_jpeg is None
+                     else self.detector.detect(decode_image(self._latest_jpeg)))
         success = bool(goal_reached(obs.label.as_goal(), DESIRED_GOAL))
         self.log.write_json(TOPIC_DETECTION, t, {
             "episode": episode, "step": step, "visible": obs.label.visible,
