@@ -78,9 +78,13 @@ def marker_image(pixels: int = 600, margin: float = 0.125) -> np.ndarray:
 
 
 class TargetDetector:
-    """Finds the target marker in an RGB frame with OpenCV's ArUco detector."""
+    """Finds the target marker in an RGB frame with OpenCV's ArUco detector.
 
-    def __init__(self) -> None:
+    ``dictionary`` and ``marker_id`` select another printed marker (any OpenCV ArUco dictionary).
+    """
+
+    def __init__(self, dictionary: int = ARUCO_DICTIONARY, marker_id: int = TARGET_MARKER_ID) -> None:
+        self.marker_id = marker_id
         params = cv2.aruco.DetectorParameters()
         params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
         # The target is large when it matters (near success it fills the frame); ignoring
@@ -88,9 +92,7 @@ class TargetDetector:
         params.minMarkerPerimeterRate = 0.1
         # At success the marker fills the frame height, its edges a pixel or two from the border.
         params.minDistanceToBorder = 1
-        self._detector = cv2.aruco.ArucoDetector(
-            cv2.aruco.getPredefinedDictionary(ARUCO_DICTIONARY), params
-        )
+        self._detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(dictionary), params)
 
     def detect(self, rgb: np.ndarray) -> TargetLabel:
         gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
@@ -101,7 +103,7 @@ class TargetDetector:
         if ids is None:
             return TargetLabel(False)
         for quad, marker_id in zip(corners, ids.ravel()):
-            if marker_id == TARGET_MARKER_ID:
+            if marker_id == self.marker_id:
                 pts = quad.reshape(4, 2)
                 h, w = gray.shape
                 centre = pts.mean(axis=0) + 0.5  # OpenCV puts pixel centres on integers

@@ -158,3 +158,22 @@ def test_realtime_simulation_keeps_to_the_clock() -> None:
     for _ in range(3):
         sim.observe()
     assert 0.55 <= time.perf_counter() - start < 1.0  # three 0.2 s ticks
+
+
+def test_detector_works_on_a_real_photograph() -> None:
+    # A real camera photo of printed ArUco markers (OpenCV's sample): perspective, blur, uneven light.
+    from conftest import shared_data
+
+    bgr = cv2.imread(str(shared_data("markers", "opencv_aruco", "singlemarkersoriginal.jpg")))
+    rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    reference = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_6X6_250))
+    corners, ids, _ = reference.detectMarkers(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY))
+    assert ids is not None and len(ids) >= 4
+    for quad, marker_id in zip(corners, ids.ravel()):
+        label = TargetDetector(cv2.aruco.DICT_6X6_250, int(marker_id)).detect(rgb)
+        pts = quad.reshape(4, 2) + 0.5
+        assert label.visible
+        assert label.cx == pytest.approx(pts[:, 0].mean() / 640, abs=2e-3)
+        assert label.size == pytest.approx((pts[:, 1].max() - pts[:, 1].min()) / 480, abs=5e-3)
+    assert not TargetDetector(cv2.aruco.DICT_6X6_250, 7).detect(rgb).visible  # absent id
+    assert not TargetDetector().detect(rgb).visible  # our 4x4 target is not in the photo
