@@ -22,6 +22,10 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode="
                        "and work with the datasets.\n\nExample: `mghdata demo`")
 dataset_app = typer.Typer(no_args_is_help=True, help="Operations on LeRobot datasets and MCAP flight logs.")
 app.add_typer(dataset_app, name="dataset")
+train_app = typer.Typer(no_args_is_help=True, help="Train stages; each writes a run folder.")
+app.add_typer(train_app, name="train")
+eval_app = typer.Typer(no_args_is_help=True, help="Evaluations; each writes report.html, metrics.json and PNGs.")
+app.add_typer(eval_app, name="eval")
 
 Overwrite = Annotated[bool, typer.Option("--overwrite", help="Replace an existing output.")]
 Output = Annotated[Path, typer.Option("-o", "--output", help="Output path.")]
@@ -277,6 +281,90 @@ def recover(path: Annotated[Path, typer.Argument(help="An MCAP file cut short (e
     from dataset_tools.recover import recover as run
 
     _print(run(path, output, overwrite=overwrite))
+
+
+@train_app.command("gan")
+def train_gan(
+    dataset: Annotated[Path, typer.Option(help="LeRobot dataset of QuadRoom transitions.")],
+    output: Output,
+    model: Annotated[str | None, typer.Option(help="gan (adversarial + regression; default) or mse "
+                                                   "(regression only).")] = None,
+    steps: Annotated[int | None, typer.Option(help="Epochs over the training transitions [default: 20].")] = None,
+    batch_size: Annotated[int | None, typer.Option(help="Minibatch size [default: 64].")] = None,
+    seed: Annotated[int | None, typer.Option(help="Seed [default: 0].")] = None,
+    config: Annotated[Path | None, typer.Option(help="YAML file of GanConfig fields; flags override it.")] = None,
+    device: Annotated[str | None, typer.Option(help="auto, cpu or cuda [default: auto].")] = None,
+    overwrite: Overwrite = False,
+    resume: Annotated[bool, typer.Option("--resume", help="Continue the run in OUTPUT from its checkpoint.")] = False,
+) -> None:
+    """Fit the conditional-GAN world model (or the MSE baseline) on logged transitions.
+
+    Example: `mghdata train gan --dataset datasets/room-8k -o runs/gan-8k`
+    """
+    import yaml
+
+    from train.gan import GanConfig, train
+
+    fields = {}
+    if config is not None:
+        try:
+            fields = yaml.safe_load(config.read_text()) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise BadArgumentError(f"{config}: unreadable config ({exc.__class__.__name__})") from None
+    flags = {"model": model, "epochs": steps, "batch_size": batch_size, "seed": seed, "device": device}
+    given = {k: v for k, v in flags.items() if v is not None}
+    try:
+        cfg = GanConfig(**{**{k: v for k, v in fields.items() if k in GanConfig.__dataclass_fields__}, **given,
+                           "dataset": str(dataset), "output": str(output)})
+    except TypeError as exc:
+        raise BadArgumentError(f"bad config: {exc}") from None
+    run = train(cfg, overwrite=overwrite, resume=resume)
+    figures = json.loads((run / "fidelity.json").read_text())
+    typer.echo(f"{run}: homography error {figures['homography_error']:.3f}, PSNR {figures['psnr']:.1f} dB "
+               f"(held-out episodes)")
+
+
+@eval_app.command("homography")
+def eval_homography_command(
+    dataset: Annotated[Path, typer.Option(help="LeRobot dataset to score on (held-out data).")],
+    output: Output,
+    world_model: Annotated[list[Path] | None, typer.Option(help="World-model run(s) to score.")] = None,
+    study: Annotated[str | None, typer.Option(help="Sizes for the RQ3 study, e.g. 2000,5000,8000,10000.")] = None,
+    val: Annotated[Path | None, typer.Option(help="Study only: held-out dataset (default: 15% of DATASET).")] = None,
+    steps: Annotated[int, typer.Option(help="Study only: training epochs per model.")] = 20,
+    pairs: Annotated[int, typer.Option(help="Transitions to score per model.")] = 500,
+    tau: Annotated[float, typer.Option(help="Reprojection error (pixels) that counts as completely wrong.")] = 3.0,
+    min_inliers: Annotated[int, typer.Option(help="Inliers a homography needs to count.")] = 10,
+    upscale: Annotated[int, typer.Option(help="Upscale frames before SIFT (2 or 4 for low-texture footage).")] = 1,
+    overwrite: Overwrite = False,
+) -> None:
+    """Homography similarity of world models (the paper's RQ3), with PSNR, SSIM, state error and drift.
+
+    Examples:
+
+    `mghdata eval homography --world-model runs/gan-8k --dataset datasets/room-val -o reports/gan-8k`
+
+    `mghdata eval homography --study 2000,5000,8000,10000 --dataset datasets/room -o reports/rq3`
+    """
+    from eval.homography import HomographyConfig
+    from eval.world_model import eval_homography, study as run_study
+
+    cfg = HomographyConfig(tau=tau, min_inliers=min_inliers, upscale=upscale)
+    if study is not None:
+        metrics = run_study(dataset, output, _episodes(study) or [], val=val, epochs=steps, pairs=pairs,
+                            overwrite=overwrite)
+        for row in metrics["rows"]:
+            h = row["homography"]
+            typer.echo(f"{row['model']:>4} {row['size']:>6}: error {h['error_mean']:.3f} ± {h['error_std']:.3f}")
+    else:
+        if not world_model:
+            raise BadArgumentError("give --world-model RUN (one or more) or --study SIZES")
+        metrics = eval_homography(world_model, dataset, output, pairs=pairs, cfg=cfg, overwrite=overwrite)
+        for name, figures in metrics["models"].items():
+            h = figures["homography"]
+            typer.echo(f"{name}: error {h['error_mean']:.3f} ± {h['error_std']:.3f} over {h['scored']} pairs "
+                       f"({h['generated_failed']} failed, {h['real_unscorable']} unscorable)")
+    typer.echo(f"report -> {Path(output) / 'report.html'}")
 
 
 def main() -> None:

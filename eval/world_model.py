@@ -1,0 +1,145 @@
+"""``mghdata eval homography``: a world model's fidelity on held-out transitions, and the RQ3 study.
+
+Figures: homography error (mean ± std, every pair accounted for), PSNR, SSIM,
+state error, the same with the action zeroed (the model must do worse without
+it), and multi-step drift: the model rolled out open-loop on the logged actions,
+error against the logged frames by horizon.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from eval.homography import HomographyConfig, HomographyScorer, summarise
+from eval.report import write_report
+from mghdata.errors import BadArgumentError
+from mghdata.outputs import check_output, remove_path
+from mghdata.transitions import Transitions, load_transitions
+from train.world_model import WorldModel
+
+
+def ssim(a: np.ndarray, b: np.ndarray) -> float:
+    """Mean SSIM of two uint8 RGB frames (Wang et al. 2004, Gaussian window 7, sigma 1.5)."""
+    x, y = a.astype(np.float64), b.astype(np.float64)
+    c1, c2 = (0.01 * 255) ** 2, (0.03 * 255) ** 2
+    def blur(image: np.ndarray) -> np.ndarray:
+        return cv2.GaussianBlur(image, (7, 7), 1.5)
+
+    mx, my = blur(x), blur(y)
+    vx, vy, cxy = blur(x * x) - mx**2, blur(y * y) - my**2, blur(x * y) - mx * my
+    return float(np.mean(((2 * mx * my + c1) * (2 * cxy + c2)) / ((mx**2 + my**2 + c1) * (vx + vy + c2))))
+
+
+def psnr(a: np.ndarray, b: np.ndarray) -> float:
+    mse = np.mean((a.astype(np.float64) - b) ** 2)
+    return float(10 * np.log10(255**2 / max(mse, 1e-10)))
+
+
+def evaluate(model: WorldModel, data: Transitions, pairs: int = 500, horizon: int = 5, seed: int = 0,
+             scorer: HomographyScorer | None = None) -> dict:
+    """Every figure of one model on ``data``; also returns example frames for the report."""
+    scorer = scorer or HomographyScorer()
+    rows = np.random.default_rng(seed).permutation(len(data))[:pairs]
+    b = data.batch(rows)
+    figures: dict = {"model": model.kind, "pairs": int(len(rows))}
+    examples = {}
+    for name, actions in (("", b["action"]), ("action_zeroed_", np.zeros_like(b["action"]))):
+        images, states = model.predict(b["image"], b["state"], actions, seed=seed)
+        h = summarise(scorer.score(b["image"], b["next_image"], images), scorer.cfg)
+        figures[f"{name}homography"] = h
+        figures[f"{name}homography_error"] = h["error_mean"]
+        figures[f"{name}psnr"] = float(np.mean([psnr(p, r) for p, r in zip(images, b["next_image"])]))
+        figures[f"{name}ssim"] = float(np.mean([ssim(p, r) for p, r in zip(images, b["next_image"])]))
+        figures[f"{name}state_rmse"] = float(np.sqrt(np.mean((states - b["next_state"]) ** 2)))
+        if not name:
+            examples = {"current": b["image"][:6], "real": b["next_image"][:6], "generated": images[:6]}
+    figures["drift"] = rollout_drift(model, data, horizon, seed)
+    return {"figures": figures, "examples": examples}
+
+
+def rollout_drift(model: WorldModel, data: Transitions, horizon: int, seed: int = 0, starts: int = 128) -> list[dict]:
+    """Open-loop rollouts on logged actions: PSNR and state error against the log, by step."""
+    frame_of = {f: i for i, f in enumerate(data.index)}  # transition row of each start frame
+    chains = []
+    for row in np.random.default_rng(seed).permutation(len(data)):
+        chain, frame = [], int(data.index[row])
+        while len(chain) < horizon and frame in frame_of:
+            chain.append(frame_of[frame])
+            frame = int(data.next_index[frame_of[frame]])
+        if len(chain) == horizon:
+            chains.append(chain)
+        if len(chains) == starts:
+            break
+    if not chains:
+        return []
+    chains = np.array(chains)
+    first = data.batch(chains[:, 0])
+    images, states = first["image"], first["state"]
+    out = []
+    for step in range(horizon):
+        logged = data.batch(chains[:, step])
+        images, states = model.predict(images, states, logged["action"], seed=seed + step)
+        out.append({"horizon": step + 1,
+                    "psnr": float(np.mean([psnr(p, r) for p, r in zip(images, logged["next_image"])])),
+                    "state_rmse": float(np.sqrt(np.mean((states - logged["next_state"]) ** 2)))})
+    return out
+
+
+def eval_homography(world_models: list[str | Path], dataset: str | Path, out: str | Path, pairs: int = 500,
+                    horizon: int = 5, cfg: HomographyConfig = HomographyConfig(), overwrite: bool = False) -> dict:
+    """Evaluate one or more world models on one dataset; writes report.html, metrics.json, PNGs."""
+    out = Path(out)
+    remove_path(check_output(out, overwrite))
+    data = load_transitions(dataset)
+    scorer = HomographyScorer(cfg)
+    results = {}
+    for path in world_models:
+        model = WorldModel.load(path)
+        results[str(path)] = evaluate(model, data, pairs, horizon, scorer=scorer)
+    out.mkdir(parents=True)
+    metrics = {"dataset": str(dataset), "homography_config": asdict(cfg),
+               "models": {k: v["figures"] for k, v in results.items()}}
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    write_report(out, "World-model fidelity", metrics, {k: v["examples"] for k, v in results.items()})
+    return metrics
+
+
+def study(dataset: str | Path, out: str | Path, sizes: list[int], val: str | Path | None = None, epochs: int = 20,
+          models: tuple[str, ...] = ("gan", "mse"), pairs: int = 500, seed: int = 0, overwrite: bool = False,
+          progress: bool = True) -> dict:
+    """The paper's RQ3 (Figures 5 and 6): train each model on each subset size, score on held-out data."""
+    from dataset_tools.split import split
+    from dataset_tools.subsample import subsample
+    from train.gan import GanConfig, train
+
+    if not sizes or min(sizes) <= 0:
+        raise BadArgumentError("--study needs positive sizes, e.g. 2000,5000,8000,10000")
+    out = Path(out)
+    remove_path(check_output(out, overwrite))
+    work = out / "work"
+    if val is None:
+        split(dataset, work / "split", val_fraction=0.15, seed=seed)
+        train_set, val = work / "split" / "train", work / "split" / "val"
+    else:
+        train_set = Path(dataset)
+    data = load_transitions(val)
+    scorer = HomographyScorer()
+    rows, examples = [], {}
+    for size in sizes:
+        subset = work / f"data-{size}"
+        drawn = subsample(train_set, subset, samples=size, seed=seed)
+        for kind in models:
+            run = train(GanConfig(dataset=str(subset), output=str(work / f"{kind}-{size}"), model=kind,
+                                  epochs=epochs, seed=seed), progress=progress)
+            result = evaluate(WorldModel.load(run), data, pairs, scorer=scorer)
+            rows.append({"size": size, "samples": drawn["samples"], **result["figures"]})
+            examples[f"{kind} {size}"] = result["examples"]
+    metrics = {"dataset": str(dataset), "validation": str(val), "epochs": epochs, "rows": rows}
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    write_report(out, "RQ3: world-model fidelity by training-set size", metrics, examples)
+    return metrics

@@ -1,0 +1,263 @@
+"""``mghdata train gan``: fit the world model on logged transitions.
+
+Objective (``--model gan``): hinge adversarial loss with spectral normalisation
+on the discriminator, plus a regression term (pixel MSE on the next frame, MSE on
+the next state) weighted by ``recon_weight``. On a few thousand samples a pure
+GAN is unstable and mode-hops; the regression term anchors the generator to the
+logged next frame while the adversarial term removes the blur regression alone
+leaves. ``--model mse`` is the same generator trained by the regression term
+only: the paper's "naive" model.
+
+A run folder holds ``config.yaml``, ``metrics.jsonl``, TensorBoard events,
+``checkpoints/generator.safetensors`` (+ JSON sidecar with the architecture,
+normaliser and fidelity figures), ``checkpoints/trainer.pt`` for ``--resume``,
+and ``fidelity.json``: homography error, PSNR and state error on held-out episodes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+import yaml
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+from mghdata.errors import BadArgumentError, BadInputError
+from mghdata.outputs import check_output, remove_path
+from mghdata.transitions import Transitions, load_transitions
+from train.world_model import Architecture, Discriminator, Generator, Normaliser, WorldModel, images_to_tensor
+
+
+@dataclass
+class GanConfig:
+    dataset: str
+    """LeRobot dataset folder of QuadRoom transitions."""
+    output: str
+    """Run folder."""
+    model: str = "gan"
+    """gan (adversarial + regression) or mse (regression only)."""
+    epochs: int = 20
+    """Passes over the training transitions (the unit of --steps for this stage)."""
+    batch_size: int = 64
+    lr: float = 2e-4
+    recon_weight: float = 100.0
+    """Weight of the regression term against the adversarial one (pix2pix uses 100)."""
+    state_weight: float = 1.0
+    width: int = 24
+    val_fraction: float = 0.1
+    """Episodes held out for the fidelity figures."""
+    eval_pairs: int = 256
+    seed: int = 0
+    device: str = "auto"
+    threads: int = 2
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.model not in ("gan", "mse"):
+            raise BadArgumentError(f"--model must be gan or mse, got {self.model!r}")
+        if self.epochs < 1 or self.batch_size < 2:
+            raise BadArgumentError("--steps (epochs) must be at least 1 and the batch size at least 2")
+        if not 0 < self.val_fraction < 1:
+            raise BadArgumentError("--val-fraction must be between 0 and 1")
+
+
+def _device(name: str) -> torch.device:
+    return torch.device("cuda" if name == "auto" and torch.cuda.is_available() else ("cpu" if name == "auto" else name))
+
+
+def split_episodes(data: Transitions, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Transition rows of training and held-out episodes."""
+    episodes = np.unique(data.episode_index)
+    if len(episodes) < 2:
+        raise BadInputError("needs at least two episodes (one is held out)", "dataset")
+    held = np.random.default_rng(seed).permutation(episodes)[: max(1, round(val_fraction * len(episodes)))]
+    is_val = np.isin(data.episode_index[data.index], held)
+    return np.flatnonzero(~is_val), np.flatnonzero(is_val)
+
+
+def dataset_hash(root: str | Path) -> str:
+    """Content hash of a dataset's files (provenance of every run)."""
+    digest = hashlib.sha256()
+    for path in sorted(Path(root).rglob("*")):
+        if path.is_file():
+            digest.update(str(path.relative_to(root)).encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def git_revision() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              cwd=Path(__file__).parent, timeout=5).stdout.strip() or "unknown"
+    except OSError:
+        return "unknown"
+
+
+class _Batches:
+    """Transitions as normalised tensors, batch by batch."""
+
+    def __init__(self, data: Transitions, normaliser: Normaliser, device: torch.device) -> None:
+        self.data, self.normaliser, self.device = data, normaliser, device
+
+    def __call__(self, rows: np.ndarray) -> dict[str, torch.Tensor]:
+        b = self.data.batch(rows)
+        t = {"image": images_to_tensor(b["image"]), "next_image": images_to_tensor(b["next_image"]),
+             "state": torch.from_numpy(self.normaliser.encode(b["state"])),
+             "next_state": torch.from_numpy(self.normaliser.encode(b["next_state"])),
+             "action": torch.from_numpy(b["action"])}
+        return {k: v.float().to(self.device) for k, v in t.items()}
+
+
+def fidelity(model: WorldModel, data: Transitions, rows: np.ndarray, pairs: int, seed: int = 0) -> dict:
+    """Held-out figures: homography error (RQ3), PSNR, state RMSE; also with the action zeroed."""
+    from eval.homography import HomographyScorer, summarise
+
+    rows = np.random.default_rng(seed).permutation(rows)[:pairs]
+    b = data.batch(rows)
+    scorer = HomographyScorer()
+    out = {}
+    for name, actions in (("", b["action"]), ("action_zeroed_", np.zeros_like(b["action"]))):
+        images, states = model.predict(b["image"], b["state"], actions, seed=seed)
+        mse = np.mean((images.astype(np.float32) - b["next_image"]) ** 2, axis=(1, 2, 3))
+        summary = summarise(scorer.score(b["image"], b["next_image"], images))
+        out.update({f"{name}psnr": float(np.mean(10 * np.log10(255**2 / np.maximum(mse, 1e-6)))),
+                    f"{name}image_mse": float(mse.mean()),
+                    f"{name}state_rmse": float(np.sqrt(np.mean((states - b["next_state"]) ** 2))),
+                    f"{name}homography_error": summary["error_mean"],
+                    f"{name}homography_error_std": summary["error_std"]})
+        if not name:
+            out["homography"] = summary
+    out["pairs"] = int(len(rows))
+    return out
+
+
+def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progress: bool = True) -> Path:
+    """Train a world model into ``cfg.output``; returns the run folder."""
+    run = Path(cfg.output)
+    if not resume:
+        remove_path(check_output(run, overwrite))
+    elif not (run / "checkpoints" / "trainer.pt").exists():
+        raise BadInputError("has no checkpoint to resume from", run)
+    torch.manual_seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    torch.set_num_threads(cfg.threads)
+    rng = np.random.default_rng(cfg.seed)
+    device = _device(cfg.device)
+
+    data = load_transitions(cfg.dataset)
+    train_rows, val_rows = split_episodes(data, cfg.val_fraction, cfg.seed)
+    if len(train_rows) < cfg.batch_size:
+        raise BadInputError(f"has {len(train_rows)} training transitions, fewer than a batch", cfg.dataset)
+    size = data.images.shape[1]
+    if size % 16 or data.images.shape[2] != size:
+        raise BadInputError(f"has {data.images.shape[1]}x{data.images.shape[2]} images; the world model needs "
+                            "square frames a multiple of 16 on a side (convert with --image-size 64)", cfg.dataset)
+    arch = Architecture(image_size=size, action_dim=data.actions.shape[1], width=cfg.width)
+    normaliser = Normaliser.fit(data.states[data.index[train_rows]])
+    G, D = Generator(arch).to(device), Discriminator(arch).to(device)
+    opt_g = torch.optim.Adam(G.parameters(), lr=cfg.lr, betas=(0.5, 0.999))
+    opt_d = torch.optim.Adam(D.parameters(), lr=cfg.lr, betas=(0.5, 0.999))
+    start_epoch = 0
+    if resume:
+        state = torch.load(run / "checkpoints" / "trainer.pt", weights_only=True, map_location=device)
+        G.load_state_dict(state["generator"])
+        D.load_state_dict(state["discriminator"])
+        opt_g.load_state_dict(state["opt_g"])
+        opt_d.load_state_dict(state["opt_d"])
+        start_epoch = int(state["epoch"])
+        rng = np.random.default_rng([cfg.seed, start_epoch])
+    run.mkdir(parents=True, exist_ok=True)
+    provenance = {"dataset_hash": dataset_hash(cfg.dataset), "git_revision": git_revision(),
+                  "train_transitions": int(len(train_rows)), "val_transitions": int(len(val_rows))}
+    (run / "config.yaml").write_text(yaml.safe_dump({**asdict(cfg), "architecture": asdict(arch),
+                                                     "provenance": provenance}, sort_keys=False))
+    from torch.utils.tensorboard import SummaryWriter
+
+    writer = SummaryWriter(str(run / "tensorboard"))
+    batches = _Batches(data, normaliser, device)
+    steps_per_epoch = len(train_rows) // cfg.batch_size
+    step = start_epoch * steps_per_epoch
+    model = WorldModel(G, normaliser, cfg.model, device)
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+               TextColumn("{task.fields[status]}"))
+    with Progress(*columns, disable=not progress) as bar, open(run / "metrics.jsonl", "a") as metrics:
+        task = bar.add_task(f"training {cfg.model}", total=cfg.epochs * steps_per_epoch,
+                            completed=step, status="")
+        for epoch in range(start_epoch, cfg.epochs):
+            G.train()
+            D.train()
+            started, sums = time.perf_counter(), {}
+            order = rng.permutation(train_rows)
+            for i in range(steps_per_epoch):
+                b = batches(order[i * cfg.batch_size:(i + 1) * cfg.batch_size])
+                losses = _update(cfg, G, D, opt_g, opt_d, b)
+                for k, v in losses.items():
+                    sums[k] = sums.get(k, 0.0) + v
+                step += 1
+                if step % 20 == 0:
+                    for k, v in losses.items():
+                        writer.add_scalar(f"losses/{k}", v, step)
+                bar.update(task, advance=1, status=f"recon {losses['recon']:.4f}")
+            G.eval()
+            seconds = time.perf_counter() - started
+            val = _validation(G, batches, val_rows)
+            row = {"epoch": epoch + 1, "step": step, "samples_per_s": steps_per_epoch * cfg.batch_size / seconds,
+                   **{f"train_{k}": v / steps_per_epoch for k, v in sums.items()}, **val}
+            metrics.write(json.dumps(row) + "\n")
+            metrics.flush()
+            for k, v in val.items():
+                writer.add_scalar(f"eval/{k}", v, step)
+            writer.add_scalar("charts/samples_per_s", row["samples_per_s"], step)
+            model.save(run / "checkpoints" / "generator.safetensors", {"epoch": epoch + 1, **provenance})
+            torch.save({"generator": G.state_dict(), "discriminator": D.state_dict(), "opt_g": opt_g.state_dict(),
+                        "opt_d": opt_d.state_dict(), "epoch": epoch + 1}, run / "checkpoints" / "trainer.pt")
+    writer.close()
+    figures = fidelity(model, data, val_rows, cfg.eval_pairs, cfg.seed)
+    (run / "fidelity.json").write_text(json.dumps(figures, indent=2))
+    model.save(run / "checkpoints" / "generator.safetensors",
+               {"epoch": cfg.epochs, **provenance, "fidelity": {k: v for k, v in figures.items() if k != "homography"}})
+    return run
+
+
+def _update(cfg: GanConfig, G: Generator, D: Discriminator, opt_g: torch.optim.Optimizer,
+            opt_d: torch.optim.Optimizer, b: dict[str, torch.Tensor]) -> dict[str, float]:
+    """One optimisation step of the chosen objective; returns the losses."""
+    fake_image, fake_state = G(b["image"], b["state"], b["action"])
+    out: dict[str, float] = {}
+    if cfg.model == "gan":
+        real_logit = D(b["image"], b["next_image"], b["state"], b["action"], b["next_state"])
+        fake_logit = D(b["image"], fake_image.detach(), b["state"], b["action"], fake_state.detach())
+        d_loss = F.relu(1 - real_logit).mean() + F.relu(1 + fake_logit).mean()
+        opt_d.zero_grad(set_to_none=True)
+        d_loss.backward()
+        opt_d.step()
+        adversarial = -D(b["image"], fake_image, b["state"], b["action"], fake_state).mean()
+        out.update(d=d_loss.item(), d_real=real_logit.mean().item(), d_fake=fake_logit.mean().item(),
+                   adversarial=adversarial.item())
+    else:
+        adversarial = torch.zeros((), device=fake_image.device)
+    recon = F.mse_loss(fake_image, b["next_image"])
+    state = F.mse_loss(fake_state, b["next_state"])
+    g_loss = adversarial + cfg.recon_weight * recon + cfg.state_weight * state
+    opt_g.zero_grad(set_to_none=True)
+    g_loss.backward()
+    opt_g.step()
+    out.update(recon=recon.item(), state=state.item(), g=g_loss.item())
+    return out
+
+
+@torch.no_grad()
+def _validation(G: Generator, batches: _Batches, rows: np.ndarray, limit: int = 512) -> dict[str, float]:
+    b = batches(rows[:limit])
+    z = torch.zeros(len(rows[:limit]), G.arch.noise_dim, device=b["image"].device)
+    image, state = G(b["image"], b["state"], b["action"], z)
+    mse = F.mse_loss(image, b["next_image"]).item()
+    return {"val_recon": mse, "val_state": F.mse_loss(state, b["next_state"]).item(),
+            "val_psnr": float(10 * np.log10(4.0 / max(mse, 1e-8)))}

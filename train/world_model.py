@@ -1,0 +1,246 @@
+"""The world model: a conditional generator of next frames and states, and its discriminator.
+
+``G(image_t, state_t, action_t, z) -> (image_t+1, state_t+1)`` is a small U-Net:
+the condition (normalised state and action) is broadcast as extra input channels
+and again at the 4x4 bottleneck, so every layer sees the action; the skip
+connections and a residual output (the change of the frame) make "the same
+picture, moved" the easy thing to learn. The state
+head predicts the change of state. ``D(s_t, a_t, s_t+1)`` sees both frames, both
+states and the action, with spectral normalisation on every layer (the paper's
+Figure 1). About 1.0 M generator and 0.1 M discriminator parameters, and no
+convolution at full resolution: ~200 GAN training samples/s on two CPU cores.
+
+A :class:`WorldModel` bundles the generator with its normaliser statistics and
+labels what it predicts with the same detector and success rule as the logs.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn.utils import spectral_norm
+
+from mghdata.errors import BadInputError
+from mghdata.target import TargetDetector, goal_reached
+
+FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Architecture:
+    image_size: int = 64
+    """Square frames, a multiple of 16."""
+    state_dim: int = 6
+    action_dim: int = 4
+    noise_dim: int = 16
+    width: int = 24
+    """Channels of the generator's first encoder level; later levels double it, up to 4x."""
+    disc_width: int = 16
+    """The same for the discriminator: it runs three times per step, so it is kept lean."""
+
+
+def _cond_map(cond: torch.Tensor, size: int) -> torch.Tensor:
+    return cond[:, :, None, None].expand(-1, -1, size, size)
+
+
+class Generator(nn.Module):
+    def __init__(self, arch: Architecture) -> None:
+        super().__init__()
+        self.arch = arch
+        w, c = arch.width, arch.state_dim + arch.action_dim
+        self.cond = nn.Sequential(nn.Linear(c, 32), nn.ReLU(), nn.Linear(32, 8))
+
+        def down(i: int, o: int) -> nn.Module:
+            return nn.Sequential(nn.Conv2d(i, o, 4, 2, 1), nn.BatchNorm2d(o), nn.LeakyReLU(0.2))
+
+        def up(i: int, o: int) -> nn.Module:
+            return nn.Sequential(nn.ConvTranspose2d(i, o, 4, 2, 1), nn.BatchNorm2d(o), nn.ReLU())
+
+        self.d1, self.d2, self.d3, self.d4 = down(3 + 8, w), down(w, 2 * w), down(2 * w, 4 * w), down(4 * w, 4 * w)
+        self.bottleneck = nn.Sequential(nn.Conv2d(4 * w + 8 + arch.noise_dim, 4 * w, 3, 1, 1), nn.ReLU())
+        self.u1, self.u2, self.u3 = up(8 * w, 4 * w), up(8 * w, 2 * w), up(4 * w, w)
+        # pix2pix's outermost layer: the image comes straight from the 32x32 features, so no
+        # convolution runs at full resolution (it would cost more than the rest of the network).
+        self.to_image = nn.ConvTranspose2d(2 * w, 3, 4, 2, 1)
+        nn.init.zeros_(self.to_image.weight)  # start as "the frame does not change"
+        nn.init.zeros_(self.to_image.bias)
+        cells = (arch.image_size // 16) ** 2  # the bottleneck is image_size / 16 on a side
+        self.state_head = nn.Sequential(nn.Linear(4 * w * cells + c, 128), nn.ReLU(), nn.Linear(128, arch.state_dim))
+
+    def forward(self, image: torch.Tensor, state: torch.Tensor, action: torch.Tensor,
+                z: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Images in [-1, 1] (B, 3, H, W), normalised states; returns next image and next state."""
+        cond = torch.cat([state, action], dim=1)
+        c = self.cond(cond)
+        if z is None:
+            z = torch.randn(image.shape[0], self.arch.noise_dim, device=image.device)
+        e1 = self.d1(torch.cat([image, _cond_map(c, image.shape[-1])], 1))
+        e2 = self.d2(e1)
+        e3 = self.d3(e2)
+        e4 = self.d4(e3)
+        b = self.bottleneck(torch.cat([e4, _cond_map(torch.cat([c, z], 1), e4.shape[-1])], 1))
+        x = self.u1(torch.cat([b, e4], 1))
+        x = self.u2(torch.cat([x, e3], 1))
+        x = self.u3(torch.cat([x, e2], 1))
+        # The next frame is this frame, moved: predict the change, so "nothing moved" costs nothing.
+        next_image = torch.clamp(image + self.to_image(torch.cat([x, e1], 1)), -1.0, 1.0)
+        next_state = state + self.state_head(torch.cat([b.flatten(1), cond], 1))
+        return next_image, next_state
+
+
+class Discriminator(nn.Module):
+    def __init__(self, arch: Architecture) -> None:
+        super().__init__()
+        w, c = arch.disc_width, 2 * arch.state_dim + arch.action_dim
+        self.cond = spectral_norm(nn.Linear(c, 8))
+
+        def down(i: int, o: int) -> nn.Module:
+            return nn.Sequential(spectral_norm(nn.Conv2d(i, o, 4, 2, 1)), nn.LeakyReLU(0.2))
+
+        self.body = nn.Sequential(down(6 + 8, w), down(w, 2 * w), down(2 * w, 4 * w), down(4 * w, 4 * w))
+        self.head = spectral_norm(nn.Linear(4 * w * (arch.image_size // 16) ** 2, 1))
+
+    def forward(self, image: torch.Tensor, next_image: torch.Tensor, state: torch.Tensor, action: torch.Tensor,
+                next_state: torch.Tensor) -> torch.Tensor:
+        c = self.cond(torch.cat([state, action, next_state], 1))
+        x = torch.cat([image, next_image, _cond_map(c, image.shape[-1])], 1)
+        return self.head(self.body(x).flatten(1)).squeeze(1)
+
+
+@dataclass
+class Normaliser:
+    """State statistics of the training data; stored with every checkpoint."""
+
+    mean: np.ndarray
+    std: np.ndarray
+
+    @classmethod
+    def fit(cls, states: np.ndarray) -> Normaliser:
+        return cls(states.mean(0).astype(np.float32), (states.std(0) + 1e-3).astype(np.float32))
+
+    def encode(self, states: np.ndarray) -> np.ndarray:
+        return (states - self.mean) / self.std
+
+    def decode(self, states: np.ndarray) -> np.ndarray:
+        return states * self.std + self.mean
+
+
+def images_to_tensor(images: np.ndarray) -> torch.Tensor:
+    """(B, H, W, 3) uint8 -> (B, 3, H, W) float in [-1, 1]."""
+    return torch.from_numpy(images).permute(0, 3, 1, 2).float().div(127.5).sub(1.0)
+
+
+def tensor_to_images(tensor: torch.Tensor) -> np.ndarray:
+    return ((tensor.clamp(-1, 1) + 1) * 127.5).round().byte().permute(0, 2, 3, 1).cpu().numpy()
+
+
+class WorldModel:
+    """A trained generator with its normaliser: predicts, labels and rolls out transitions."""
+
+    def __init__(self, generator: Generator, normaliser: Normaliser, kind: str = "gan",
+                 device: str | torch.device = "cpu") -> None:
+        self.generator = generator.to(device).eval()
+        self.normaliser = normaliser
+        self.kind = kind
+        self.device = torch.device(device)
+        self.detector = TargetDetector()
+
+    @property
+    def arch(self) -> Architecture:
+        return self.generator.arch
+
+    @torch.no_grad()
+    def predict(self, images: np.ndarray, states: np.ndarray, actions: np.ndarray, seed: int | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """Next frames (uint8) and next states (physical units) for a batch."""
+        generator = torch.Generator().manual_seed(seed) if seed is not None else None
+        z = torch.randn(len(images), self.arch.noise_dim, generator=generator).to(self.device)
+        s = torch.from_numpy(self.normaliser.encode(states).astype(np.float32)).to(self.device)
+        a = torch.from_numpy(np.asarray(actions, np.float32)).to(self.device)
+        next_image, next_state = self.generator(images_to_tensor(images).to(self.device), s, a, z)
+        return tensor_to_images(next_image), self.normaliser.decode(next_state.cpu().numpy()).astype(np.float32)
+
+    def label(self, images: np.ndarray, desired_goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Achieved goals and sparse rewards of generated frames: the detector and rule of the logs.
+
+        Collisions are not visible in a frame, so a generated transition terminates on success only.
+        """
+        goals = np.stack([self.detector.detect(image).as_goal() for image in images])
+        return goals, goal_reached(goals, desired_goals).astype(np.float32)
+
+    def imagine(self, images: np.ndarray, states: np.ndarray, desired_goals: np.ndarray, policy,
+                horizon: int, seed: int = 0) -> dict[str, np.ndarray]:
+        """Roll the model out ``horizon`` steps from real start states under ``policy``.
+
+        ``policy(images, states, goals) -> actions`` is called on batches. Returns flat
+        arrays of every imagined transition, with ``step`` and ``rollout`` indices;
+        rollouts stop contributing once they reach success.
+        """
+        out: dict[str, list[np.ndarray]] = {k: [] for k in (
+            "image", "state", "action", "next_image", "next_state", "achieved_goal", "next_achieved_goal",
+            "desired_goal", "reward", "done", "step", "rollout")}
+        alive = np.ones(len(images), bool)
+        goals, _ = self.label(images, desired_goals)
+        for step in range(horizon):
+            actions = np.asarray(policy(images, states, desired_goals), np.float32)
+            next_images, next_states = self.predict(images, states, actions, seed=seed + step)
+            next_goals, rewards = self.label(next_images, desired_goals)
+            rows = np.flatnonzero(alive)
+            for key, value in (("image", images), ("state", states), ("action", actions),
+                               ("next_image", next_images), ("next_state", next_states), ("achieved_goal", goals),
+                               ("next_achieved_goal", next_goals), ("desired_goal", desired_goals),
+                               ("reward", rewards), ("done", rewards > 0)):
+                out[key].append(value[rows])
+            out["step"].append(np.full(len(rows), step))
+            out["rollout"].append(rows)
+            alive &= rewards == 0
+            images, states, goals = next_images, next_states, next_goals
+            if not alive.any():
+                break
+        return {k: np.concatenate(v) for k, v in out.items()}
+
+    # -- checkpoints: weights as safetensors, everything else in a JSON sidecar --------------------
+
+    def save(self, path: str | Path, extra: dict | None = None) -> None:
+        from safetensors.torch import save_file
+
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_file({k: v.contiguous() for k, v in self.generator.state_dict().items()}, str(path))
+        sidecar = {"format_version": FORMAT_VERSION, "kind": self.kind, "architecture": asdict(self.arch),
+                   "state_mean": self.normaliser.mean.tolist(), "state_std": self.normaliser.std.tolist(),
+                   **(extra or {})}
+        path.with_suffix(".json").write_text(json.dumps(sidecar, indent=2))
+
+    @classmethod
+    def load(cls, path: str | Path, device: str = "cpu") -> WorldModel:
+        """Load ``path`` (a ``.safetensors`` file or a run folder); damage is a clear error."""
+        from safetensors import SafetensorError
+        from safetensors.torch import load_file
+
+        path = Path(path)
+        if path.is_dir():
+            path = path / "checkpoints" / "generator.safetensors"
+        sidecar_path = path.with_suffix(".json")
+        if not path.exists() or not sidecar_path.exists():
+            raise BadInputError("no world-model checkpoint (expected generator.safetensors and its .json)", path)
+        try:
+            sidecar = json.loads(sidecar_path.read_text())
+            arch = Architecture(**sidecar["architecture"])
+            normaliser = Normaliser(np.asarray(sidecar["state_mean"], np.float32),
+                                    np.asarray(sidecar["state_std"], np.float32))
+        except (ValueError, KeyError, TypeError) as exc:
+            raise BadInputError(f"corrupt checkpoint sidecar ({exc.__class__.__name__}: {exc})", sidecar_path) from None
+        generator = Generator(arch)
+        try:
+            weights = load_file(str(path))
+            generator.load_state_dict(weights)
+        except (SafetensorError, OSError, RuntimeError) as exc:
+            reason = str(exc).splitlines()[0][:160]
+            raise BadInputError(f"corrupt or mismatched checkpoint ({exc.__class__.__name__}: {reason})", path) from None
+        return cls(generator, normaliser, sidecar.get("kind", "gan"), device)
