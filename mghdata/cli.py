@@ -347,7 +347,8 @@ def eval_homography_command(
     `mghdata eval homography --study 2000,5000,8000,10000 --dataset datasets/room -o reports/rq3`
     """
     from eval.homography import HomographyConfig
-    from eval.world_model import eval_homography, study as run_study
+    from eval.world_model import eval_homography
+    from eval.world_model import study as run_study
 
     cfg = HomographyConfig(tau=tau, min_inliers=min_inliers, upscale=upscale)
     if study is not None:

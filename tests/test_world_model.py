@@ -1,0 +1,196 @@
+"""World model and homography similarity (the paper's RQ3)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from eval.homography import HomographyConfig, HomographyScorer, score_pair, summarise
+from mghdata.errors import BadInputError
+from mghdata.sim.room import CameraSpec, RoomRenderer, rotation_from_rpy
+from mghdata.transitions import load_transitions
+from train.gan import GanConfig, train
+from train.world_model import WorldModel
+
+RENDERER = RoomRenderer()
+CAMERA = CameraSpec(64, 64)
+
+
+def _frames(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Current frames, the next frame after a small motion, and unrelated frames."""
+    rng = np.random.default_rng(seed)
+    cur, nxt, other = [], [], []
+    for _ in range(n):
+        p, yaw = np.array([rng.uniform(0.5, 3.5), rng.uniform(-1, 1), rng.uniform(0.6, 1.9)]), rng.uniform(-0.4, 0.4)
+        cur.append(RENDERER.render(CAMERA, p, rotation_from_rpy(0, 0, yaw)))
+        nxt.append(RENDERER.render(CAMERA, p + [0.1, 0.02, 0.0], rotation_from_rpy(0, 0, yaw + 0.02)))
+        q = np.array([rng.uniform(0.5, 3.5), rng.uniform(-1, 1), rng.uniform(0.6, 1.9)])
+        other.append(RENDERER.render(CAMERA, q, rotation_from_rpy(0, 0, rng.uniform(-0.4, 0.4))))
+    return np.stack(cur), np.stack(nxt), np.stack(other)
+
+
+CUR, NXT, OTHER = _frames(40, seed=0)
+
+
+def test_identical_prediction_scores_zero_and_a_shift_scores_more() -> None:
+    scorer = HomographyScorer()
+    assert summarise(scorer.score(CUR, NXT, NXT))["error_mean"] == 0.0
+    errors = [summarise(scorer.score(CUR, NXT, np.roll(NXT, d, axis=2)))["error_mean"] for d in (1, 2, 4)]
+    assert 0 < errors[0] < errors[1] < errors[2] <= 1.0
+
+
+def test_separates_near_pairs_from_unrelated_pairs() -> None:
+    # RANSAC fits a handful of chance matches exactly; the inlier gate keeps those from scoring as "similar"
+    scorer = HomographyScorer()
+    near = [s.error for s in scorer.score(CUR, NXT, np.roll(NXT, 1, axis=1))]
+    unrelated = [s.error for s in scorer.score(CUR, NXT, OTHER)]
+    assert np.mean(np.array(near) < 0.5) >= 0.9
+    assert np.mean(np.array(unrelated) > 0.5) >= 0.9
+
+
+def test_unscorable_pairs_are_counted_not_dropped() -> None:
+    blank = np.full_like(CUR[:5], 128)
+    summary = summarise(HomographyScorer().score(blank, blank, blank))
+    assert summary["pairs"] == 5 and summary["real_unscorable"] == 5 and summary["error_mean"] is None
+
+
+def test_matches_an_independent_opencv_computation() -> None:
+    cfg = HomographyConfig(tau=3.0, min_inliers=10, upscale=1, ratio=0.75, ransac_threshold=3.0)
+    current, real, generated = CUR[3], NXT[3], np.roll(NXT[3], 2, axis=1)
+    score = score_pair(current, real, generated, cfg)
+    sift, matcher = cv2.SIFT_create(), cv2.BFMatcher(cv2.NORM_L2)
+
+    def fit(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ka, da = sift.detectAndCompute(cv2.cvtColor(a, cv2.COLOR_RGB2GRAY), None)
+        kb, db = sift.detectAndCompute(cv2.cvtColor(b, cv2.COLOR_RGB2GRAY), None)
+        good = [m for m, n in matcher.knnMatch(da, db, k=2) if m.distance < 0.75 * n.distance]
+        src = np.float32([ka[m.queryIdx].pt for m in good])
+        dst = np.float32([kb[m.trainIdx].pt for m in good])
+        H, mask = cv2.findHomography(src, dst, cv2.RANSAC, 3.0)
+        return H, src[mask.ravel() == 1]
+
+    H_real, support = fit(current, real)
+    H_gen, _ = fit(current, generated)
+    a = cv2.perspectiveTransform(support.reshape(-1, 1, 2).astype(np.float64), H_gen).reshape(-1, 2)
+    b = cv2.perspectiveTransform(support.reshape(-1, 1, 2).astype(np.float64), H_real).reshape(-1, 2)
+    expected = np.mean(np.minimum(np.linalg.norm(a - b, axis=1) / 3.0, 1.0))
+    assert score.status == "scored"
+    assert score.error == pytest.approx(expected, abs=0.05)  # RANSAC is randomised: close, not equal
+
+
+@pytest.fixture(scope="module")
+def gan_run(quad_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("runs") / "gan"
+    return train(GanConfig(dataset=str(quad_dataset), output=str(out), epochs=12, batch_size=16, width=16,
+                           eval_pairs=32, seed=0), progress=False)
+
+
+def test_training_lowers_reconstruction_and_keeps_the_discriminator_informative(gan_run: Path) -> None:
+    rows = [json.loads(line) for line in (gan_run / "metrics.jsonl").read_text().splitlines()]
+    assert len(rows) == 12
+    assert rows[-1]["train_recon"] < 0.8 * rows[0]["train_recon"]
+    assert rows[-1]["val_recon"] < rows[0]["val_recon"]
+    # the discriminator neither collapses nor wins outright: real and fake logits differ, losses stay finite
+    assert np.mean([r["train_d_real"] - r["train_d_fake"] for r in rows]) > 0.05
+    assert all(0 < r["train_d"] < 4 for r in rows)
+    for name in ("config.yaml", "fidelity.json", "checkpoints/generator.safetensors", "checkpoints/generator.json",
+                 "checkpoints/trainer.pt"):
+        assert (gan_run / name).exists(), name
+    assert any((gan_run / "tensorboard").iterdir())
+
+
+def test_predictions_have_the_right_shape_and_use_the_action(gan_run: Path, quad_dataset: Path) -> None:
+    model = WorldModel.load(gan_run)
+    data = load_transitions(quad_dataset)
+    b = data.batch(np.arange(len(data)))
+    images, states = model.predict(b["image"], b["state"], b["action"], seed=0)
+    assert images.shape == b["image"].shape and images.dtype == np.uint8
+    assert states.shape == b["state"].shape and np.isfinite(states).all()
+    _, zeroed = model.predict(b["image"], b["state"], np.zeros_like(b["action"]), seed=0)
+    with_action = np.sqrt(np.mean((states - b["next_state"]) ** 2))
+    without = np.sqrt(np.mean((zeroed - b["next_state"]) ** 2))
+    assert with_action < 0.9 * without  # the next velocity follows the stick: the action must matter
+
+
+def test_checkpoint_round_trip_and_damage(gan_run: Path, quad_dataset: Path, tmp_path: Path) -> None:
+    data = load_transitions(quad_dataset)
+    b = data.batch(np.arange(8))
+    model = WorldModel.load(gan_run)
+    model.save(tmp_path / "copy.safetensors")
+    again = WorldModel.load(tmp_path / "copy.safetensors")
+    for m in (model, again):
+        m.generator.eval()
+    first = model.predict(b["image"], b["state"], b["action"], seed=3)
+    second = again.predict(b["image"], b["state"], b["action"], seed=3)
+    assert np.array_equal(first[0], second[0]) and np.array_equal(first[1], second[1])
+    broken = tmp_path / "broken.safetensors"
+    broken.write_bytes((tmp_path / "copy.safetensors").read_bytes()[:5000])
+    (tmp_path / "broken.json").write_text((tmp_path / "copy.json").read_text())
+    with pytest.raises(BadInputError, match="corrupt or mismatched"):
+        WorldModel.load(broken)
+    sidecar = json.loads((tmp_path / "copy.json").read_text())
+    sidecar["architecture"]["width"] = 24
+    (tmp_path / "copy.json").write_text(json.dumps(sidecar))
+    with pytest.raises(BadInputError, match="corrupt or mismatched"):
+        WorldModel.load(tmp_path / "copy.safetensors")
+    with pytest.raises(BadInputError, match="no world-model checkpoint"):
+        WorldModel.load(tmp_path / "nothing")
+
+
+def test_imagined_rollouts_are_batched_and_labelled(gan_run: Path, quad_dataset: Path) -> None:
+    model = WorldModel.load(gan_run)
+    data = load_transitions(quad_dataset)
+    b = data.batch(np.arange(6))
+
+    def policy(images: np.ndarray, states: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        return np.tile([0.0, 0.5, 0.0, 0.0], (len(images), 1))
+
+    out = model.imagine(b["image"], b["state"], b["desired_goal"], policy, horizon=3)
+    assert len(out["image"]) <= 18 and set(out["step"]) <= {0, 1, 2}
+    assert out["next_image"].shape[1:] == b["image"].shape[1:]
+    assert out["achieved_goal"].shape[1] == 4 and set(np.unique(out["reward"])) <= {0.0, 1.0}
+    # a rollout's next frame is the following step's frame
+    first = (out["rollout"] == 0) & (out["step"] == 0)
+    second = (out["rollout"] == 0) & (out["step"] == 1)
+    if second.any():
+        assert np.array_equal(out["next_image"][first][0], out["image"][second][0])
+
+
+def test_resume_continues_the_run(quad_dataset: Path, tmp_path: Path) -> None:
+    cfg = GanConfig(dataset=str(quad_dataset), output=str(tmp_path / "run"), model="mse", epochs=1, batch_size=16,
+                    width=8, eval_pairs=8)
+    train(cfg, progress=False)
+    cfg.epochs = 2
+    train(cfg, resume=True, progress=False)
+    rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in rows] == [1, 2]
+
+
+def test_cli_trains_and_reports(capsys: pytest.CaptureFixture, quad_dataset: Path, tmp_path: Path) -> None:
+    from mghdata.cli import main
+
+    def run(*args: str) -> int:
+        sys.argv = ["mghdata", *args]
+        with pytest.raises(SystemExit) as exit_info:
+            main()
+        return exit_info.value.code
+
+    config = tmp_path / "gan.yaml"
+    config.write_text("width: 8\nbatch_size: 16\neval_pairs: 8\n")
+    assert run("train", "gan", "--dataset", str(quad_dataset), "--model", "mse", "--steps", "1",
+               "--config", str(config), "-o", str(tmp_path / "run")) == 0
+    assert run("eval", "homography", "--world-model", str(tmp_path / "run"), "--dataset", str(quad_dataset),
+               "--pairs", "16", "-o", str(tmp_path / "report")) == 0
+    metrics = json.loads((tmp_path / "report" / "metrics.json").read_text())
+    assert (tmp_path / "report" / "report.html").exists() and (tmp_path / "report" / "frames.png").exists()
+    figures = next(iter(metrics["models"].values()))
+    h = figures["homography"]
+    assert h["pairs"] == 16 == h["scored"] + h["generated_failed"] + h["real_unscorable"]
+    capsys.readouterr()
+    assert run("eval", "homography", "--dataset", str(quad_dataset), "-o", str(tmp_path / "r2")) == 1
+    assert "--world-model" in capsys.readouterr().err
