@@ -91,18 +91,18 @@ def rollout_drift(model: WorldModel, data: Transitions, horizon: int, seed: int 
 
 
 def eval_homography(world_models: list[str | Path], dataset: str | Path, out: str | Path, pairs: int = 500,
-                    horizon: int = 5, cfg: HomographyConfig = HomographyConfig(), overwrite: bool = False) -> dict:
+                    horizon: int = 5, cfg: HomographyConfig | None = None, overwrite: bool = False) -> dict:
     """Evaluate one or more world models on one dataset; writes report.html, metrics.json, PNGs."""
     out = Path(out)
     remove_path(check_output(out, overwrite))
     data = load_transitions(dataset)
-    scorer = HomographyScorer(cfg)
+    scorer = HomographyScorer(cfg or HomographyConfig())
     results = {}
     for path in world_models:
         model = WorldModel.load(path)
         results[str(path)] = evaluate(model, data, pairs, horizon, scorer=scorer)
     out.mkdir(parents=True)
-    metrics = {"dataset": str(dataset), "homography_config": asdict(cfg),
+    metrics = {"dataset": str(dataset), "homography_config": asdict(scorer.cfg),
                "models": {k: v["figures"] for k, v in results.items()}}
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     write_report(out, "World-model fidelity", metrics, {k: v["examples"] for k, v in results.items()})

@@ -235,12 +235,14 @@ class WorldModel:
             normaliser = Normaliser(np.asarray(sidecar["state_mean"], np.float32),
                                     np.asarray(sidecar["state_std"], np.float32))
         except (ValueError, KeyError, TypeError) as exc:
-            raise BadInputError(f"corrupt checkpoint sidecar ({exc.__class__.__name__}: {exc})", sidecar_path) from None
+            reason = f"{exc.__class__.__name__}: {exc}"
+            raise BadInputError(f"corrupt checkpoint sidecar ({reason})", sidecar_path) from None
         generator = Generator(arch)
         try:
             weights = load_file(str(path))
             generator.load_state_dict(weights)
         except (SafetensorError, OSError, RuntimeError) as exc:
             reason = str(exc).splitlines()[0][:160]
-            raise BadInputError(f"corrupt or mismatched checkpoint ({exc.__class__.__name__}: {reason})", path) from None
+            reason = f"{exc.__class__.__name__}: {reason}"
+            raise BadInputError(f"corrupt or mismatched checkpoint ({reason})", path) from None
         return cls(generator, normaliser, sidecar.get("kind", "gan"), device)
