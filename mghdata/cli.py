@@ -185,15 +185,16 @@ def demo(
     output: Annotated[Path, typer.Option("-o", "--output", help="Folder for the demo's files.")] = Path("demo"),
     samples: Annotated[int, typer.Option(help="Samples to record.")] = 2000,
     seed: Annotated[int, typer.Option(help="Seed of the flights.")] = 1,
+    gan_epochs: Annotated[int, typer.Option(help="Epochs of world-model training.")] = 5,
     overwrite: Overwrite = False,
 ) -> None:
-    """The main job end to end on the built-in simulator: record expert flights, convert, summarise.
+    """The main job end to end on the simulator: record, convert, summarise, train the world model, score it.
 
     Example: `mghdata demo -o demo --samples 2000`
     """
     from mghdata.demo import run_demo
 
-    for line in run_demo(output, samples=samples, seed=seed, overwrite=overwrite):
+    for line in run_demo(output, samples=samples, seed=seed, overwrite=overwrite, gan_epochs=gan_epochs):
         typer.echo(line)
 
 
