@@ -226,6 +226,15 @@ def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progres
     return run
 
 
+def multiscale_mse(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Pixel MSE at full, 1/2 and 1/4 resolution: the coarse terms still see motions of several
+    pixels, where full-resolution texture gives the flow no useful gradient."""
+    loss = F.mse_loss(a, b)
+    for factor in (2, 4):
+        loss = loss + F.mse_loss(F.avg_pool2d(a, factor), F.avg_pool2d(b, factor))
+    return loss / 3
+
+
 def _update(cfg: GanConfig, G: Generator, D: Discriminator, opt_g: torch.optim.Optimizer,
             opt_d: torch.optim.Optimizer, b: dict[str, torch.Tensor]) -> dict[str, float]:
     """One optimisation step of the chosen objective; returns the losses."""
@@ -243,7 +252,7 @@ def _update(cfg: GanConfig, G: Generator, D: Discriminator, opt_g: torch.optim.O
                    adversarial=adversarial.item())
     else:
         adversarial = torch.zeros((), device=fake_image.device)
-    recon = F.mse_loss(fake_image, b["next_image"])
+    recon = multiscale_mse(fake_image, b["next_image"])
     state = F.mse_loss(fake_state, b["next_state"])
     g_loss = adversarial + cfg.recon_weight * recon + cfg.state_weight * state
     opt_g.zero_grad(set_to_none=True)

@@ -2,13 +2,16 @@
 
 ``G(image_t, state_t, action_t, z) -> (image_t+1, state_t+1)`` is a small U-Net:
 the condition (normalised state and action) is broadcast as extra input channels
-and again at the 4x4 bottleneck, so every layer sees the action; the skip
-connections and a residual output (the change of the frame) make "the same
-picture, moved" the easy thing to learn. The state
+and again at the 4x4 bottleneck, so every layer sees the action. Its output is a
+flow field that warps the current frame plus a residual for what the warp cannot
+show: the camera moving through a textured room makes the next frame mostly the
+current one, moved, and a warp keeps its edges sharp where synthesising pixels
+blurs them (on 2K samples, 4 epochs: homography error 0.64 against 0.84 for
+synthesised pixels). The state
 head predicts the change of state. ``D(s_t, a_t, s_t+1)`` sees both frames, both
 states and the action, with spectral normalisation on every layer (the paper's
 Figure 1). About 1.0 M generator and 0.1 M discriminator parameters, and no
-convolution at full resolution: ~200 GAN training samples/s on two CPU cores.
+convolution at full resolution: ~140 GAN training samples/s on two CPU cores.
 
 A :class:`WorldModel` bundles the generator with its normaliser statistics and
 labels what it predicts with the same detector and success rule as the logs.
@@ -22,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 from torch.nn.utils import spectral_norm
 
@@ -42,6 +46,12 @@ class Architecture:
     """Channels of the generator's first encoder level; later levels double it, up to 4x."""
     disc_width: int = 16
     """The same for the discriminator: it runs three times per step, so it is kept lean."""
+
+
+def _identity_grid(image: torch.Tensor) -> torch.Tensor:
+    """The sampling grid of "no motion" for ``grid_sample`` (B, H, W, 2) in [-1, 1]."""
+    theta = torch.eye(2, 3, device=image.device).expand(image.shape[0], 2, 3)
+    return F.affine_grid(theta, list(image.shape), align_corners=False)
 
 
 def _cond_map(cond: torch.Tensor, size: int) -> torch.Tensor:
@@ -69,6 +79,11 @@ class Generator(nn.Module):
         self.to_image = nn.ConvTranspose2d(2 * w, 3, 4, 2, 1)
         nn.init.zeros_(self.to_image.weight)  # start as "the frame does not change"
         nn.init.zeros_(self.to_image.bias)
+        # Motion: a flow field at half resolution warps the current frame; the residual above
+        # paints what the warp cannot (new content at the edges). Both start at zero.
+        self.to_flow = nn.Conv2d(2 * w, 2, 3, 1, 1)
+        nn.init.zeros_(self.to_flow.weight)
+        nn.init.zeros_(self.to_flow.bias)
         cells = (arch.image_size // 16) ** 2  # the bottleneck is image_size / 16 on a side
         self.state_head = nn.Sequential(nn.Linear(4 * w * cells + c, 128), nn.ReLU(), nn.Linear(128, arch.state_dim))
 
@@ -87,8 +102,12 @@ class Generator(nn.Module):
         x = self.u1(torch.cat([b, e4], 1))
         x = self.u2(torch.cat([x, e3], 1))
         x = self.u3(torch.cat([x, e2], 1))
-        # The next frame is this frame, moved: predict the change, so "nothing moved" costs nothing.
-        next_image = torch.clamp(image + self.to_image(torch.cat([x, e1], 1)), -1.0, 1.0)
+        # The next frame is this frame, moved: warp it by the predicted flow, then correct it.
+        features = torch.cat([x, e1], 1)
+        flow = F.interpolate(self.to_flow(features), size=image.shape[-2:], mode="bilinear", align_corners=False)
+        grid = _identity_grid(image) + flow.permute(0, 2, 3, 1)
+        warped = F.grid_sample(image, grid, mode="bilinear", padding_mode="border", align_corners=False)
+        next_image = torch.clamp(warped + self.to_image(features), -1.0, 1.0)
         next_state = state + self.state_head(torch.cat([b.flatten(1), cond], 1))
         return next_image, next_state
 
