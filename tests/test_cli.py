@@ -118,3 +118,12 @@ def test_user_error_in_a_real_process_has_no_traceback(tmp_path: Path) -> None:
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 1
     assert proc.stderr.strip() == f"error: {tmp_path / 'nope.mcap'}: no such file"
+
+
+def test_demo_runs_end_to_end(capsys: pytest.CaptureFixture, tmp_path: Path) -> None:
+    code, out, _ = run(capsys, "demo", "-o", str(tmp_path / "demo"), "--samples", "150", "--gan-epochs", "1")
+    assert code == 0, out
+    assert "homography error" in out and "done:" in out
+    for name in ("flights/room.mcap", "datasets/room/meta/info.json", "runs/gan/checkpoints/generator.safetensors",
+                 "reports/gan/report.html"):
+        assert (tmp_path / "demo" / name).exists(), name
