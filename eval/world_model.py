@@ -17,7 +17,7 @@ import numpy as np
 
 from eval.homography import HomographyConfig, HomographyScorer, summarise
 from eval.report import write_report
-from mghdata.errors import BadArgumentError
+from mghdata.errors import BadArgumentError, BadInputError
 from mghdata.outputs import check_output, remove_path
 from mghdata.transitions import Transitions, load_transitions
 from train.world_model import WorldModel
@@ -90,6 +90,13 @@ def rollout_drift(model: WorldModel, data: Transitions, horizon: int, seed: int 
     return out
 
 
+def _check_frames(model: WorldModel, data: Transitions, model_path: str | Path, dataset: str | Path) -> None:
+    size = model.arch.image_size
+    if data.images.shape[1:3] != (size, size):
+        h, w = data.images.shape[1:3]
+        raise BadInputError(f"has {h}x{w} frames but the world model {model_path} predicts {size}x{size}", dataset)
+
+
 def eval_homography(world_models: list[str | Path], dataset: str | Path, out: str | Path, pairs: int = 500,
                     horizon: int = 5, cfg: HomographyConfig | None = None, overwrite: bool = False) -> dict:
     """Evaluate one or more world models on one dataset; writes report.html, metrics.json, PNGs."""
@@ -100,6 +107,7 @@ def eval_homography(world_models: list[str | Path], dataset: str | Path, out: st
     results = {}
     for path in world_models:
         model = WorldModel.load(path)
+        _check_frames(model, data, path, dataset)
         results[str(path)] = evaluate(model, data, pairs, horizon, scorer=scorer)
     out.mkdir(parents=True)
     metrics = {"dataset": str(dataset), "homography_config": asdict(scorer.cfg),

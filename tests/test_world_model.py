@@ -194,3 +194,14 @@ def test_cli_trains_and_reports(capsys: pytest.CaptureFixture, quad_dataset: Pat
     capsys.readouterr()
     assert run("eval", "homography", "--dataset", str(quad_dataset), "-o", str(tmp_path / "r2")) == 1
     assert "--world-model" in capsys.readouterr().err
+
+
+def test_model_and_dataset_of_different_frame_sizes_is_a_clear_error(gan_run: Path, sim_log: Path,
+                                                                      tmp_path: Path) -> None:
+    from eval.world_model import eval_homography
+    from mghdata.lerobot_bridge import mcap_to_lerobot
+
+    mcap_to_lerobot(sim_log, tmp_path / "ds16", image_size=16, progress=False)
+    with pytest.raises(BadInputError, match="16x16 frames but the world model"):
+        eval_homography([gan_run], tmp_path / "ds16", tmp_path / "report")
+    assert not (tmp_path / "report").exists()
