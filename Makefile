@@ -5,7 +5,7 @@ PYTHON ?= python3.11
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: install demo test test-slow bench lint
+.PHONY: install system-packages demo test test-slow bench lint
 
 $(BIN)/python:
 	@command -v $(PYTHON) >/dev/null || { echo "mghdata needs $(PYTHON) (lerobot 0.4.4 supports Python 3.11)"; exit 1; }
@@ -34,7 +34,8 @@ test-slow: install
 	$(BIN)/python -m pytest -m slow
 
 bench: install
-	$(BIN)/python bench/bench_sim.py && $(BIN)/python bench/bench_record.py && $(BIN)/python bench/bench_convert.py
+	$(BIN)/python bench/bench_sim.py && $(BIN)/python bench/bench_record.py && $(BIN)/python bench/bench_convert.py \
+	  && $(BIN)/python bench/bench_world_model.py
 
 lint: install
 	$(BIN)/ruff check .
