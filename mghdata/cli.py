@@ -373,9 +373,8 @@ def main() -> None:
     """Entry point: one line for user errors, 130 for Ctrl-C, tracebacks only for bugs."""
     import os
 
-    # lerobot's dataset edits print tqdm and `datasets` bars per file; our commands show their own.
+    # lerobot's dataset edits print tqdm bars per file; our commands show their own.
     os.environ.setdefault("TQDM_DISABLE", "1")
-    os.environ.setdefault("HF_DATASETS_DISABLE_PROGRESS_BARS", "1")
     import cv2
 
     cv2.setNumThreads(1)  # OpenCV's thread pool only costs on the small images the simulator renders
