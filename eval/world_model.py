@@ -41,10 +41,11 @@ def psnr(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def evaluate(model: WorldModel, data: Transitions, pairs: int = 500, horizon: int = 5, seed: int = 0,
-             scorer: HomographyScorer | None = None) -> dict:
-    """Every figure of one model on ``data``; also returns example frames for the report."""
+             scorer: HomographyScorer | None = None, rows: np.ndarray | None = None) -> dict:
+    """Every figure of one model on ``data`` (or on its transitions ``rows``); also example frames."""
     scorer = scorer or HomographyScorer()
-    rows = np.random.default_rng(seed).permutation(len(data))[:pairs]
+    candidates = np.arange(len(data)) if rows is None else np.asarray(rows)
+    rows = np.random.default_rng(seed).permutation(candidates)[:pairs]
     b = data.batch(rows)
     figures: dict = {"model": model.kind, "pairs": int(len(rows))}
     examples = {}
@@ -58,15 +59,17 @@ def evaluate(model: WorldModel, data: Transitions, pairs: int = 500, horizon: in
         figures[f"{name}state_rmse"] = float(np.sqrt(np.mean((states - b["next_state"]) ** 2)))
         if not name:
             examples = {"current": b["image"][:6], "real": b["next_image"][:6], "generated": images[:6]}
-    figures["drift"] = rollout_drift(model, data, horizon, seed)
+    figures["drift"] = rollout_drift(model, data, horizon, seed, candidates)
     return {"figures": figures, "examples": examples}
 
 
-def rollout_drift(model: WorldModel, data: Transitions, horizon: int, seed: int = 0, starts: int = 128) -> list[dict]:
-    """Open-loop rollouts on logged actions: PSNR and state error against the log, by step."""
+def rollout_drift(model: WorldModel, data: Transitions, horizon: int, seed: int = 0,
+                  rows: np.ndarray | None = None, starts: int = 128) -> list[dict]:
+    """Open-loop rollouts on logged actions from ``rows``: PSNR and state error against the log, by step."""
     frame_of = {f: i for i, f in enumerate(data.index)}  # transition row of each start frame
     chains = []
-    for row in np.random.default_rng(seed).permutation(len(data)):
+    candidates = np.arange(len(data)) if rows is None else rows
+    for row in np.random.default_rng(seed).permutation(candidates):
         chain, frame = [], int(data.index[row])
         while len(chain) < horizon and frame in frame_of:
             chain.append(frame_of[frame])

@@ -321,8 +321,9 @@ def train_gan(
         raise BadArgumentError(f"bad config: {exc}") from None
     run = train(cfg, overwrite=overwrite, resume=resume)
     figures = json.loads((run / "fidelity.json").read_text())
-    typer.echo(f"{run}: homography error {figures['homography_error']:.3f}, PSNR {figures['psnr']:.1f} dB "
-               f"(held-out episodes)")
+    h = figures["homography"]
+    error = "n/a (no scorable pair)" if h["error_mean"] is None else f"{h['error_mean']:.3f} ± {h['error_std']:.3f}"
+    typer.echo(f"{run}: homography error {error}, PSNR {figures['psnr']:.1f} dB (held-out episodes)")
 
 
 @eval_app.command("homography")

@@ -116,26 +116,10 @@ class _Batches:
 
 
 def fidelity(model: WorldModel, data: Transitions, rows: np.ndarray, pairs: int, seed: int = 0) -> dict:
-    """Held-out figures: homography error (RQ3), PSNR, state RMSE; also with the action zeroed."""
-    from eval.homography import HomographyScorer, summarise
+    """The held-out figures of ``eval homography`` (an in-training evaluation hook)."""
+    from eval.world_model import evaluate
 
-    rows = np.random.default_rng(seed).permutation(rows)[:pairs]
-    b = data.batch(rows)
-    scorer = HomographyScorer()
-    out = {}
-    for name, actions in (("", b["action"]), ("action_zeroed_", np.zeros_like(b["action"]))):
-        images, states = model.predict(b["image"], b["state"], actions, seed=seed)
-        mse = np.mean((images.astype(np.float32) - b["next_image"]) ** 2, axis=(1, 2, 3))
-        summary = summarise(scorer.score(b["image"], b["next_image"], images))
-        out.update({f"{name}psnr": float(np.mean(10 * np.log10(255**2 / np.maximum(mse, 1e-6)))),
-                    f"{name}image_mse": float(mse.mean()),
-                    f"{name}state_rmse": float(np.sqrt(np.mean((states - b["next_state"]) ** 2))),
-                    f"{name}homography_error": summary["error_mean"],
-                    f"{name}homography_error_std": summary["error_std"]})
-        if not name:
-            out["homography"] = summary
-    out["pairs"] = int(len(rows))
-    return out
+    return evaluate(model, data, pairs=pairs, seed=seed, rows=rows)["figures"]
 
 
 def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progress: bool = True) -> Path:
@@ -222,7 +206,8 @@ def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progres
     figures = fidelity(model, data, val_rows, cfg.eval_pairs, cfg.seed)
     (run / "fidelity.json").write_text(json.dumps(figures, indent=2))
     model.save(run / "checkpoints" / "generator.safetensors",
-               {"epoch": cfg.epochs, **provenance, "fidelity": {k: v for k, v in figures.items() if k != "homography"}})
+               {"epoch": cfg.epochs, **provenance,
+                "fidelity": {k: v for k, v in figures.items() if not isinstance(v, dict | list)}})
     return run
 
 
