@@ -30,8 +30,6 @@ def relabel(path: str | Path, out: str | Path, overwrite: bool = False) -> dict:
 
 
 def relabel_log(path: str | Path, out: str | Path, overwrite: bool = False) -> dict:
-    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
-
     reader = FlightLogReader(path)
     desired = np.asarray(reader.recording().get("desired_goal", DESIRED_GOAL), np.float32)
     detector = TargetDetector()
@@ -40,9 +38,7 @@ def relabel_log(path: str | Path, out: str | Path, overwrite: bool = False) -> d
 
     def rewrite(msg: LogMessage) -> bytes:
         if msg.topic == TOPIC_CAMERA:
-            image = CompressedImage()
-            image.ParseFromString(msg.data)
-            latest[:] = [image.data]
+            latest[:] = [msg.image_bytes()]
         elif msg.topic == TOPIC_DETECTION and latest:
             old = msg.json()
             label = detector.detect(decode_image(latest[0]))

@@ -26,7 +26,7 @@ from rich.progress import Progress
 
 from mghdata.datasets import LeRobotEpisode, LeRobotFolder
 from mghdata.errors import BadArgumentError, BadInputError
-from mghdata.log.reader import FlightLogReader, LogMessage, decode_image
+from mghdata.log.reader import FlightLogReader, decode_image
 from mghdata.log.schemas import TOPIC_ACTION, TOPIC_CAMERA, TOPIC_DETECTION, TOPIC_EPISODE, TOPIC_STATE
 from mghdata.log.writer import FlightLogWriter
 from mghdata.outputs import staged_output
@@ -71,14 +71,6 @@ class EpisodeSteps:
     outcome: str = "interrupted"
 
 
-def _camera_jpeg(msg: LogMessage) -> bytes:
-    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
-
-    image = CompressedImage()
-    image.ParseFromString(msg.data)
-    return image.data
-
-
 def iter_log_episodes(reader: FlightLogReader) -> Iterator[EpisodeSteps]:
     """Group a log's messages into episodes of ticks (streams; one episode in memory)."""
     topics = (TOPIC_CAMERA, TOPIC_STATE, TOPIC_DETECTION, TOPIC_ACTION, TOPIC_EPISODE)
@@ -86,7 +78,7 @@ def iter_log_episodes(reader: FlightLogReader) -> Iterator[EpisodeSteps]:
     latest_jpeg: bytes | None = None
     for msg in reader.messages(topics):
         if msg.topic == TOPIC_CAMERA:
-            latest_jpeg = _camera_jpeg(msg)
+            latest_jpeg = msg.image_bytes()
             continue
         body = msg.json()
         if msg.topic == TOPIC_EPISODE:

@@ -44,11 +44,15 @@ class LogMessage:
     def json(self) -> dict:
         return json.loads(self.data)
 
-    def image(self) -> np.ndarray:
-        """Decode a ``foxglove.CompressedImage`` to RGB pixels."""
+    def image_bytes(self) -> bytes:
+        """The encoded image (JPEG or PNG) of a ``foxglove.CompressedImage``."""
         msg = CompressedImage()
         msg.ParseFromString(self.data)
-        return decode_image(msg.data)
+        return msg.data
+
+    def image(self) -> np.ndarray:
+        """Decode a ``foxglove.CompressedImage`` to RGB pixels."""
+        return decode_image(self.image_bytes())
 
 
 def decode_image(data: bytes) -> np.ndarray:
