@@ -6,3 +6,5 @@ __version__ = "0.1.0"
 
 if "mghdata/QuadRoom-v0" not in _gym.registry:
     _gym.register(id="mghdata/QuadRoom-v0", entry_point="mghdata.envs.quadroom:QuadRoomEnv")
+if "mghdata/Coverage-v0" not in _gym.registry:
+    _gym.register(id="mghdata/Coverage-v0", entry_point="mghdata.envs.coverage:CoverageEnv")
