@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 
-def _plt():
+def pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -20,7 +20,7 @@ def _plt():
 
 def _frame_grid(examples: dict[str, dict[str, np.ndarray]], path: Path) -> None:
     """Rows of (current, real next, generated next) per model: the paper's Figure 6."""
-    plt = _plt()
+    plt = pyplot()
     names = list(examples)
     n = min(len(v["current"]) for v in examples.values()) if examples else 0
     if not n:
@@ -42,7 +42,7 @@ def _frame_grid(examples: dict[str, dict[str, np.ndarray]], path: Path) -> None:
 
 
 def _study_plots(rows: list[dict], out: Path) -> list[str]:
-    plt = _plt()
+    plt = pyplot()
     files = []
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))
     for kind in sorted({r["model"] for r in rows}):
@@ -67,7 +67,7 @@ def _study_plots(rows: list[dict], out: Path) -> list[str]:
 
 
 def _drift_plot(models: dict[str, dict], out: Path) -> list[str]:
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.5))
     for name, figures in models.items():
         drift = figures.get("drift") or []
@@ -84,7 +84,7 @@ def _drift_plot(models: dict[str, dict], out: Path) -> list[str]:
     return ["drift.png"]
 
 
-def _table(rows: list[dict], keys: list[str]) -> str:
+def html_table(rows: list[dict], keys: list[str]) -> str:
     head = "".join(f"<th>{html.escape(k)}</th>" for k in keys)
     body = "".join("<tr>" + "".join(f"<td>{_cell(r.get(k))}</td>" for k in keys) + "</tr>" for r in rows)
     return f"<table><tr>{head}</tr>{body}</table>"
@@ -92,6 +92,18 @@ def _table(rows: list[dict], keys: list[str]) -> str:
 
 def _cell(value: object) -> str:
     return f"{value:.4g}" if isinstance(value, float) else html.escape(str(value))
+
+
+def html_page(title: str, body: str, images: list[str], metrics: dict) -> str:
+    """One self-contained report page: a title, the body (text and tables), the PNGs, the raw metrics."""
+    return f"""<!doctype html><html><head><meta charset="utf-8"><title>{html.escape(title)}</title>
+<style>body{{font-family:sans-serif;margin:2em;max-width:1200px}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #ccc;padding:4px 8px;text-align:right}}img{{max-width:100%;margin:1em 0}}</style></head>
+<body><h1>{html.escape(title)}</h1>
+{body}
+{''.join(f'<img src="{name}" alt="{name}">' for name in images)}
+<details><summary>metrics.json</summary><pre>{html.escape(json.dumps(metrics, indent=2)[:20000])}</pre></details>
+</body></html>"""
 
 
 def write_report(out: Path, title: str, metrics: dict, examples: dict[str, dict[str, np.ndarray]]) -> Path:
@@ -105,27 +117,21 @@ def write_report(out: Path, title: str, metrics: dict, examples: dict[str, dict[
         rows = [{**r, "scored": r["homography"]["scored"], "generated_failed": r["homography"]["generated_failed"],
                  "real_unscorable": r["homography"]["real_unscorable"],
                  "error_std": r["homography"]["error_std"]} for r in metrics["rows"]]
-        table = _table(rows, ["size", "samples", *keys, "error_std", "scored", "generated_failed", "real_unscorable"])
+        table = html_table(rows, ["size", "samples", *keys, "error_std", "scored", "generated_failed",
+                                  "real_unscorable"])
         images += _drift_plot({f"{r['model']} {r['size']}": r for r in metrics["rows"]}, out)
     else:
         rows = [{"path": k, **v, "error_std": v["homography"]["error_std"], "scored": v["homography"]["scored"],
                  "generated_failed": v["homography"]["generated_failed"],
                  "real_unscorable": v["homography"]["real_unscorable"]} for k, v in metrics["models"].items()]
-        table = _table(rows, ["path", *keys, "error_std", "scored", "generated_failed", "real_unscorable"])
+        table = html_table(rows, ["path", *keys, "error_std", "scored", "generated_failed", "real_unscorable"])
         images += _drift_plot(metrics["models"], out)
     _frame_grid(examples, out / "frames.png")
     if (out / "frames.png").exists():
         images.append("frames.png")
-    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>{html.escape(title)}</title>
-<style>body{{font-family:sans-serif;margin:2em;max-width:1200px}}table{{border-collapse:collapse}}
-td,th{{border:1px solid #ccc;padding:4px 8px;text-align:right}}img{{max-width:100%;margin:1em 0}}</style></head>
-<body><h1>{html.escape(title)}</h1>
-<p>Homography error E: 0 means the model moves the image exactly as the world did, 1 unrelated
-(the paper reports 0.76 at 2K, 0.59 at 5K, under 0.2 from 8K). Pairs whose real transition has too few
-inliers are <i>unscorable</i> (left out); generated frames whose homography fails score 1.</p>
-{table}
-{''.join(f'<img src="{name}" alt="{name}">' for name in images)}
-<details><summary>metrics.json</summary><pre>{html.escape(json.dumps(metrics, indent=2)[:20000])}</pre></details>
-</body></html>"""
+    intro = ("<p>Homography error E: 0 means the model moves the image exactly as the world did, 1 unrelated "
+             "(the paper reports 0.76 at 2K, 0.59 at 5K, under 0.2 from 8K). Pairs whose real transition has too "
+             "few inliers are <i>unscorable</i> (left out); generated frames whose homography fails score 1.</p>")
+    page = html_page(title, intro + table, images, metrics)
     (out / "report.html").write_text(page)
     return out / "report.html"

@@ -33,6 +33,7 @@ Output = Annotated[Path, typer.Option("-o", "--output", help="Output path.")]
 
 class Source(StrEnum):
     sim = "sim"
+    coverage = "coverage"
 
 
 class Format(StrEnum):
@@ -66,8 +67,10 @@ def _print(summary: dict) -> None:
 @app.command()
 def record(
     output: Output,
-    source: Annotated[Source, typer.Option(help="What flies: the built-in simulator.")] = Source.sim,
-    pilot: Annotated[str, typer.Option(help="expert (scripted, human-like), random, or keyboard.")] = "expert",
+    source: Annotated[Source, typer.Option(help="What flies: sim (the QuadRoom quadcopter) or coverage (UAV "
+                                                "base stations).")] = Source.sim,
+    pilot: Annotated[str, typer.Option(help="sim: expert (scripted, human-like), random or keyboard; coverage: "
+                                            "policy:RUN, greedy, random or static.")] = "expert",
     samples: Annotated[int | None, typer.Option(help="Stop after this many control steps (finishing the "
                                                      "episode).")] = None,
     episodes: Annotated[int | None, typer.Option(help="Stop after this many episodes.")] = None,
@@ -80,12 +83,21 @@ def record(
                                                    "control rate.")] = 15.0,
     wind: Annotated[float, typer.Option(help="Mean wind speed in m/s (simulator).")] = 0.0,
     gust: Annotated[float, typer.Option(help="Wind gust standard deviation in m/s (simulator).")] = 0.0,
+    test_trace: Annotated[bool, typer.Option("--test-trace", help="coverage: fly the fixed test user trace "
+                                                                  "of `eval coverage`.")] = False,
     overwrite: Overwrite = False,
 ) -> None:
     """Fly episodes and record them to an MCAP flight log (viewable in Foxglove).
 
-    Example: `mghdata record --source sim --pilot expert --samples 10000 --seed 1 -o flights/room.mcap`
+    Examples:
+
+    `mghdata record --source sim --pilot expert --samples 10000 --seed 1 -o flights/room.mcap`
+
+    `mghdata record --source coverage --pilot policy:runs/adqn-cov --episodes 3 -o flights/cov.mcap`
     """
+    if source == Source.coverage:
+        _record_coverage(output, pilot, episodes or 1, seed, test_trace, overwrite)
+        return
     from dataclasses import replace
 
     from mghdata.outputs import check_output, remove_path
@@ -110,6 +122,38 @@ def record(
     line = (f"{summary.episodes} episodes, {summary.samples} samples, success rate {summary.success_rate:.0%} "
             f"-> {summary.path}")
     if summary.interrupted:
+        typer.echo(f"interrupted: {line} (closed cleanly)", err=True)
+        raise typer.Exit(130)
+    typer.echo(line)
+
+
+def _record_coverage(output: Path, pilot: str, episodes: int, seed: int | None, test_trace: bool,
+                     overwrite: bool) -> None:
+    import numpy as np
+
+    from mghdata.coverage_log import record_coverage
+    from mghdata.envs.coverage import CoverageEnv
+    from mghdata.outputs import check_output, remove_path
+    from train.discrete import TEST_TRACE_SEED, DiscretePolicy
+
+    settings: dict = {}
+    if pilot.startswith("policy:"):
+        policy = DiscretePolicy.load(pilot.removeprefix("policy:"), seed=seed or 0)
+        if policy.meta.get("env") != "coverage":
+            raise BadArgumentError(f"{pilot}: trained on {policy.meta.get('env')}, not the coverage env")
+        settings = {"n_uavs": policy.meta["uavs"], **policy.meta.get("env_options", {})}
+        act = lambda obs, env: policy(obs)  # noqa: E731
+    elif pilot in ("greedy", "static", "random"):
+        rng = np.random.default_rng(seed)
+        act = {"greedy": lambda obs, env: env.greedy_action(), "static": lambda obs, env: 0,
+               "random": lambda obs, env: int(rng.integers(env.action_space.n))}[pilot]
+    else:
+        raise BadArgumentError(f"--pilot {pilot!r}: coverage pilots are policy:RUN, greedy, random or static")
+    env = CoverageEnv(fixed_trace_seed=TEST_TRACE_SEED if test_trace else None, **settings)
+    remove_path(check_output(output, overwrite))
+    rec = record_coverage(env, act, output, episodes, seed=seed, pilot_name=pilot)
+    line = f"{rec.episodes} episodes, {rec.steps} steps, mean SINR {rec.mean_sinr_db:.2f} dB -> {rec.path}"
+    if rec.interrupted:
         typer.echo(f"interrupted: {line} (closed cleanly)", err=True)
         raise typer.Exit(130)
     typer.echo(line)
@@ -284,6 +328,26 @@ def recover(path: Annotated[Path, typer.Argument(help="An MCAP file cut short (e
     _print(run(path, output, overwrite=overwrite))
 
 
+def _build_config(cls: type, config: Path | None, flags: dict, **fixed: object) -> object:
+    """A config dataclass from a YAML file (``--config``), overridden by the flags given."""
+    import yaml
+
+    fields = {}
+    if config is not None:
+        try:
+            fields = yaml.safe_load(config.read_text()) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise BadArgumentError(f"{config}: unreadable config ({exc.__class__.__name__})") from None
+        if not isinstance(fields, dict):
+            raise BadArgumentError(f"{config}: a config file must be a YAML mapping of settings")
+    given = {k: v for k, v in flags.items() if v is not None}
+    known = {k: v for k, v in fields.items() if k in cls.__dataclass_fields__}
+    try:
+        return cls(**{**known, **given, **fixed})
+    except TypeError as exc:
+        raise BadArgumentError(f"bad config: {exc}") from None
+
+
 @train_app.command("gan")
 def train_gan(
     dataset: Annotated[Path, typer.Option(help="LeRobot dataset of QuadRoom transitions.")],
@@ -302,28 +366,95 @@ def train_gan(
 
     Example: `mghdata train gan --dataset datasets/room-8k -o runs/gan-8k`
     """
-    import yaml
-
     from train.gan import GanConfig, train
 
-    fields = {}
-    if config is not None:
-        try:
-            fields = yaml.safe_load(config.read_text()) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            raise BadArgumentError(f"{config}: unreadable config ({exc.__class__.__name__})") from None
     flags = {"model": model, "epochs": steps, "batch_size": batch_size, "seed": seed, "device": device}
-    given = {k: v for k, v in flags.items() if v is not None}
-    try:
-        cfg = GanConfig(**{**{k: v for k, v in fields.items() if k in GanConfig.__dataclass_fields__}, **given,
-                           "dataset": str(dataset), "output": str(output)})
-    except TypeError as exc:
-        raise BadArgumentError(f"bad config: {exc}") from None
+    cfg = _build_config(GanConfig, config, flags, dataset=str(dataset), output=str(output))
     run = train(cfg, overwrite=overwrite, resume=resume)
     figures = json.loads((run / "fidelity.json").read_text())
     h = figures["homography"]
     error = "n/a (no scorable pair)" if h["error_mean"] is None else f"{h['error_mean']:.3f} ± {h['error_std']:.3f}"
     typer.echo(f"{run}: homography error {error}, PSNR {figures['psnr']:.1f} dB (held-out episodes)")
+
+
+_DISCRETE_HELP = {
+    "a2c": ("Synchronous advantage actor-critic: one coordinator steps --workers envs and makes one update "
+            "from all of them.", "mghdata train a2c --env coverage --uavs 4 -o runs/a2c-cov"),
+    "a3c": ("Asynchronous advantage actor-critic: --workers concurrent workers push gradients to one shared "
+            "model (threads, or Ray actors with --backend ray / --ray-address).",
+            "mghdata train a3c --env coverage --workers 16 -o runs/a3c-cov"),
+    "adqn": ("Asynchronous double-DQN: concurrent epsilon-greedy workers, a shared Q network and its target "
+             "network (eq. 3.5).", "mghdata train adqn --env coverage --workers 16 -o runs/adqn-cov"),
+}
+
+
+def _discrete_command(algo: str):
+    def command(
+        output: Output,
+        env: Annotated[str | None, typer.Option(help="coverage, or a gymnasium id with discrete actions "
+                                                     "(e.g. CartPole-v1) [default: coverage].")] = None,
+        uavs: Annotated[int | None, typer.Option(help="Coverage: UAV base stations [default: 4].")] = None,
+        reward: Annotated[str | None, typer.Option(help="Coverage: sinr (mean user SINR dB) or li2019 "
+                                                        "[default: sinr].")] = None,
+        steps: Annotated[int | None, typer.Option("--steps", "--episodes",
+                                                  help="Training episodes, all workers together "
+                                                       "[default: 1000].")] = None,
+        workers: Annotated[int | None, typer.Option(help="Parallel envs (a2c) or asynchronous workers "
+                                                         "[default: 16].")] = None,
+        lr: Annotated[float | None, typer.Option(help="Learning rate [default: 1e-4].")] = None,
+        gamma: Annotated[float | None, typer.Option(help="Discount factor [default: 0.9].")] = None,
+        update_every: Annotated[int | None, typer.Option(help="Steps between updates [default: 50].")] = None,
+        backend: Annotated[str | None, typer.Option(help="a3c/adqn workers: threads or ray "
+                                                         "[default: threads].")] = None,
+        ray_address: Annotated[str | None, typer.Option(help="Join this Ray cluster (e.g. auto).")] = None,
+        seed: Annotated[int | None, typer.Option(help="Seed [default: 0].")] = None,
+        config: Annotated[Path | None, typer.Option(help="YAML file of RLConfig fields; flags override it.")] = None,
+        overwrite: Overwrite = False,
+    ) -> None:
+        import importlib
+
+        from train.discrete import RLConfig
+
+        flags = {"env": env, "uavs": uavs, "reward": reward, "episodes": steps, "workers": workers, "lr": lr,
+                 "gamma": gamma, "update_every": update_every, "backend": backend, "ray_address": ray_address,
+                 "seed": seed}
+        cfg = _build_config(RLConfig, config, flags, algo=algo, output=str(output))
+        run = importlib.import_module(f"train.{algo}").train(cfg, overwrite=overwrite)
+        summary = json.loads((run / "summary.json").read_text())
+        typer.echo(f"{run}: {summary['episodes']} episodes in {summary['wall_time_s']:.0f} s, moving-average "
+                   f"return {summary['final_moving_average']:.2f}")
+
+    text, example = _DISCRETE_HELP[algo]
+    command.__doc__ = f"{text}\n\nDefaults are the dissertation's Table 5.1.\n\nExample: `{example}`"
+    return command
+
+
+for _algo in _DISCRETE_HELP:
+    train_app.command(_algo)(_discrete_command(_algo))
+
+
+@eval_app.command("coverage")
+def eval_coverage_command(
+    runs: Annotated[list[Path] | None, typer.Argument(help="Coverage training runs (one per seed and algorithm).")]
+    = None,
+    output: Output = Path("reports/coverage"),
+    greedy: Annotated[bool, typer.Option("--greedy/--no-greedy", help="Include the greedy baseline.")] = True,
+    greedy_runs: Annotated[int, typer.Option(help="Test episodes of the greedy baseline (shadowing seeds).")] = 10,
+    overwrite: Overwrite = False,
+) -> None:
+    """Fly every checkpoint of each run on the fixed test trace; SINR CDFs, outages, training curves and times.
+
+    Example: `mghdata eval coverage runs/a2c-cov runs/a3c-cov runs/adqn-cov --greedy -o reports/coverage`
+    """
+    from eval.coverage import eval_coverage
+
+    if not runs and not greedy:
+        raise BadArgumentError("nothing to evaluate: give runs, or --greedy")
+    metrics = eval_coverage(runs or [], output, greedy=greedy, greedy_runs=greedy_runs, overwrite=overwrite)
+    for row in metrics["table"]:
+        typer.echo(f"{row['algorithm']:>8}: median SINR {row['median_sinr_db']:6.2f} ± "
+                   f"{row['median_sinr_db_std']:.2f} dB, outage {row['outage_share']:.0%} ({row['seeds']} seeds)")
+    typer.echo(f"-> {output / 'report.html'}")
 
 
 @eval_app.command("homography")

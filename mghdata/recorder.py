@@ -62,7 +62,7 @@ class RecordSummary:
         return self.outcomes["success"] / self.episodes if self.episodes else 0.0
 
 
-class _StopRequest:
+class StopRequest:
     """Ctrl-C and SIGTERM ask the recorder to stop after the tick in progress.
 
     Stopping only between ticks keeps every logged observation whole (state,
@@ -78,7 +78,7 @@ class _StopRequest:
             raise KeyboardInterrupt
         self.requested = True
 
-    def __enter__(self) -> _StopRequest:
+    def __enter__(self) -> StopRequest:
         for sig in (signal.SIGINT, signal.SIGTERM):
             try:
                 self._previous[sig] = signal.signal(sig, self._handle)
@@ -157,7 +157,7 @@ def record(vehicle: Vehicle, pilot: Pilot, path: str | Path, budget: RecordBudge
     """Fly episodes until the budget is spent; always leaves a finished MCAP at ``path``."""
     summary = RecordSummary(Path(path))
     meta = recording_metadata(vehicle, pilot, source, seed, budget)
-    with FlightLogWriter(path, meta) as log, _StopRequest() as stop, _progress(budget, progress) as bar:
+    with FlightLogWriter(path, meta) as log, StopRequest() as stop, _progress(budget, progress) as bar:
         recorder = Recorder(log)
         start_ns: int | None = None
         episode = t = 0

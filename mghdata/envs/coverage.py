@@ -69,9 +69,9 @@ class CoverageEnv(gym.Env):
         truncated = self.sim.t >= self.cfg.episode_steps
         return self.sim.occupancy(), reward, False, truncated, info
 
-    def greedy_action(self) -> int:
-        """The greedy baseline's joint action for the current step."""
-        return int(encode_joint_action(greedy_moves(self.sim.uavs, self.sim.next_users, self.cfg)))
+    def greedy_action(self, formation: bool = False) -> int:
+        """The greedy baseline's joint action for the current step (see ``greedy_moves``)."""
+        return int(encode_joint_action(greedy_moves(self.sim.uavs, self.sim.next_users, self.cfg, formation)))
 
     def _info(self, sinr: np.ndarray) -> dict:
         return {"sinr_db": sinr, "mean_sinr_db": float(sinr.mean()),

@@ -13,6 +13,8 @@ TOPIC_STATE = "/vehicle/state"
 TOPIC_ACTION = "/pilot/action"
 TOPIC_DETECTION = "/target/detection"
 TOPIC_EPISODE = "/episode"
+TOPIC_COVERAGE = "/coverage/state"
+TOPIC_COVERAGE_IMAGE = "/coverage/image"
 
 RECORDING_METADATA = "mghdata.recording"
 WORLD_FRAME = "room"
@@ -73,6 +75,22 @@ JSON_SCHEMAS: dict[str, dict] = {
         },
         "required": ["episode", "event"],
     },
+    "mghdata.CoverageState": {
+        "title": "mghdata.CoverageState",
+        "description": "UAV base stations and their users after a step of the coverage env (cells and metres).",
+        "type": "object",
+        "properties": {
+            **_tick,
+            "uav_cells": {"type": "array", "items": _vec, "description": "UAV grid cells (x, y)"},
+            "user_cells": {"type": "array", "items": _vec, "description": "user positions in cells (x, y)"},
+            "cell_size_m": {"type": "number"},
+            "sinr_db": {**_vec, "description": "every user's downlink SINR, dB"},
+            "mean_sinr_db": {"type": "number"},
+            "outages": {"type": "integer", "description": "users at or below the outage SINR"},
+            "reward": {"type": "number"},
+        },
+        "required": ["episode", "step", "uav_cells", "user_cells", "sinr_db", "mean_sinr_db", "outages"],
+    },
     "mghdata.Vector": {
         "title": "mghdata.Vector",
         "description": "A named numeric vector: a LeRobot feature with no mghdata topic of its own.",
@@ -87,4 +105,5 @@ TOPIC_SCHEMAS = {
     TOPIC_ACTION: "mghdata.Action",
     TOPIC_DETECTION: "mghdata.TargetDetection",
     TOPIC_EPISODE: "mghdata.Episode",
+    TOPIC_COVERAGE: "mghdata.CoverageState",
 }

@@ -220,17 +220,22 @@ def apply_moves(uavs: np.ndarray, moves: np.ndarray, cfg: CoverageConfig) -> np.
     return new
 
 
-def greedy_moves(uavs: np.ndarray, next_users: np.ndarray, cfg: CoverageConfig) -> np.ndarray:
-    """The greedy baseline (dissertation §5.4): the joint move with the best next-step mean SINR.
+def greedy_moves(uavs: np.ndarray, next_users: np.ndarray, cfg: CoverageConfig,
+                 formation: bool = False) -> np.ndarray:
+    """The greedy baseline (dissertation §5.4): the move with the best next-step mean SINR.
 
     Scores all 5**n joint moves against where the users will be after the step,
     on the mean channel (no shadowing). Staying is one of the candidates, so the
-    choice is never worse than staying on that channel.
+    choice is never worse than staying on that channel. ``formation`` reads §5.4's
+    "moves all UAVs in the direction which maximizes the mean SINR" literally:
+    one direction for every UAV (5 candidates).
     """
-    joint = np.arange(5 ** cfg.n_uavs)
-    candidates = apply_moves(uavs, decode_joint_action(joint, cfg.n_uavs), cfg)
-    scores = sinr_db(candidates, next_users, cfg).mean(-1)
-    return decode_joint_action(joint[int(np.argmax(scores))], cfg.n_uavs)
+    if formation:
+        moves = np.repeat(np.arange(5)[:, None], cfg.n_uavs, axis=1)
+    else:
+        moves = decode_joint_action(np.arange(5 ** cfg.n_uavs), cfg.n_uavs)
+    scores = sinr_db(apply_moves(uavs, moves, cfg), next_users, cfg).mean(-1)
+    return moves[int(np.argmax(scores))]
 
 
 class CoverageSim:

@@ -1,0 +1,79 @@
+"""``mghdata train adqn``: asynchronous double-DQN (dissertation Appendix A, Algorithm 3, with eq. 3.5).
+
+Each worker acts epsilon-greedily on its local copy of the shared Q network,
+and for each step computes the double-Q target (eq. 3.5): the local main
+network picks ``argmax_a Q(s', a)``, the shared target network values it. The
+squared errors of ``update_every`` steps make one gradient push; the server
+copies the main network into the target every ``target_update`` global steps.
+Epsilon anneals from 1 to a per-worker final value (0.1, 0.01 or 0.5 by worker
+index, as Mnih et al. 2016) over the first ``epsilon_decay`` of the episodes.
+A time-limit truncation still bootstraps; only a termination does not.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from train.async_workers import Reply, Worker, load_arrays, run_async
+from train.discrete import RLConfig, build_model
+
+
+def double_q_targets(rewards: torch.Tensor, next_obs: torch.Tensor, terminated: torch.Tensor,
+                     main: torch.nn.Module, target: torch.nn.Module, gamma: float) -> torch.Tensor:
+    """y = r + gamma * Q_target(s', argmax_a Q_main(s', a)), and y = r at a termination (eq. 3.5)."""
+    with torch.no_grad():
+        best = main(next_obs).argmax(-1, keepdim=True)
+        value = target(next_obs).gather(1, best).squeeze(1)
+    return rewards + gamma * value * (~terminated).float()
+
+
+class ADQNWorker(Worker):
+    def __init__(self, cfg: RLConfig, index: int) -> None:
+        super().__init__(cfg, index)
+        self.target = build_model(cfg, self.n_obs, self.n_actions)
+        self.epsilon_final = cfg.epsilon_finals[index % len(cfg.epsilon_finals)]
+        self.global_episodes = 0
+
+    def receive(self, reply: Reply) -> None:
+        super().receive(reply)
+        if reply.target is not None:
+            load_arrays(self.target, reply.target)
+            self.target_version = reply.target_version
+        self.global_episodes = reply.episodes
+
+    def epsilon(self) -> float:
+        span = max(1.0, self.cfg.epsilon_decay * self.cfg.episodes)
+        fraction = min(1.0, self.global_episodes / span)
+        return 1.0 + fraction * (self.epsilon_final - 1.0)
+
+    def rollout(self, reply: Reply) -> tuple[list[np.ndarray], int, list[tuple[float, dict]]]:
+        obs, actions, rewards, next_obs, terminated, finished = [], [], [], [], [], []
+        epsilon = self.epsilon()
+        for _ in range(self.cfg.update_every):
+            x = torch.as_tensor(np.asarray(self.obs, dtype=np.float32))
+            if self.rng.random() < epsilon:
+                action = int(self.rng.integers(self.n_actions))
+            else:
+                with torch.no_grad():
+                    action = int(self.local(x[None]).argmax(-1))
+            nxt, reward, term, _, episode = self.step_env(action)
+            obs.append(x)
+            actions.append(action)
+            rewards.append(reward)
+            next_obs.append(torch.as_tensor(np.asarray(nxt, dtype=np.float32)))
+            terminated.append(term)
+            if episode is not None:
+                finished.append(episode)
+        obs_t = torch.stack(obs)
+        y = double_q_targets(torch.tensor(rewards, dtype=torch.float32), torch.stack(next_obs),
+                             torch.tensor(terminated), self.local, self.target, self.cfg.gamma)
+        q = self.local(obs_t).gather(1, torch.tensor(actions)[:, None]).squeeze(1)
+        return self.gradients((y - q).pow(2).mean()), len(rewards), finished
+
+
+def train(cfg: RLConfig, overwrite: bool = False, progress: bool = True) -> Path:
+    """Train ADQN; returns the run folder."""
+    return run_async(cfg, ADQNWorker, use_target=True, overwrite=overwrite, progress=progress)
