@@ -35,7 +35,7 @@ test-slow: install
 
 bench: install
 	$(BIN)/python bench/bench_sim.py && $(BIN)/python bench/bench_record.py && $(BIN)/python bench/bench_convert.py \
-	  && $(BIN)/python bench/bench_world_model.py
+	  && $(BIN)/python bench/bench_world_model.py && $(BIN)/python bench/bench_coverage.py --part env
 
 lint: install
 	$(BIN)/ruff check .

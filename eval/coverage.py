@@ -31,7 +31,7 @@ from mghdata.errors import BadInputError
 from mghdata.outputs import staged_output
 from train.discrete import TEST_TRACE_SEED, DiscretePolicy, checkpoints_of
 
-SINR_GRID = np.linspace(-20, 40, 241)
+SINR_GRID = np.linspace(-30, 70, 401)
 """dB values where CDFs are sampled (so seeds can be averaged point by point)."""
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from train.async_workers import Reply, Worker, load_arrays, run_async
 from train.discrete import RLConfig, build_model
@@ -71,7 +72,8 @@ class ADQNWorker(Worker):
         y = double_q_targets(torch.tensor(rewards, dtype=torch.float32), torch.stack(next_obs),
                              torch.tensor(terminated), self.local, self.target, self.cfg.gamma)
         q = self.local(obs_t).gather(1, torch.tensor(actions)[:, None]).squeeze(1)
-        return self.gradients((y - q).pow(2).mean()), len(rewards), finished
+        loss = F.smooth_l1_loss(q, y) if self.cfg.q_loss == "huber" else F.mse_loss(q, y)
+        return self.gradients(loss), len(rewards), finished
 
 
 def train(cfg: RLConfig, overwrite: bool = False, progress: bool = True) -> Path:

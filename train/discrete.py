@@ -23,6 +23,7 @@ from torch import nn
 
 from mghdata.errors import BadArgumentError, BadInputError
 from mghdata.outputs import check_output, remove_path
+from train.provenance import git_revision
 
 ALGOS = ("a2c", "a3c", "adqn")
 TEST_TRACE_SEED = 2020
@@ -58,6 +59,8 @@ class RLConfig:
     """Entropy bonus of the actor-critics (not in Table 5.1; OpenAI baselines' A2C default)."""
     target_update: int = 1000
     """ADQN: global steps between target-network copies (T_target; the dissertation gives no value)."""
+    q_loss: str = "mse"
+    """ADQN: ``mse`` (Algorithm 3's squared error) or ``huber`` (DQN's error clipping, Mnih et al. 2015)."""
     epsilon_finals: tuple[float, ...] = (0.1, 0.01, 0.5)
     """ADQN: each worker anneals epsilon from 1 to one of these, by worker index (Mnih et al. 2016)."""
     epsilon_decay: float = 0.5
@@ -175,8 +178,6 @@ class RunFolder:
     """``config.yaml``, ``metrics.jsonl`` (one row per episode), ``checkpoints/`` and ``summary.json``."""
 
     def __init__(self, cfg: RLConfig, overwrite: bool) -> None:
-        from train.gan import git_revision
-
         self.path = check_output(cfg.output, overwrite)
         remove_path(self.path)
         (self.path / "checkpoints").mkdir(parents=True)

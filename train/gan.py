@@ -16,9 +16,7 @@ and ``fidelity.json``: homography error, PSNR and state error on held-out episod
 
 from __future__ import annotations
 
-import hashlib
 import json
-import subprocess
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -32,6 +30,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from mghdata.errors import BadArgumentError, BadInputError
 from mghdata.outputs import check_output, remove_path
 from mghdata.transitions import Transitions, load_transitions
+from train.provenance import dataset_hash, git_revision
 from train.world_model import Architecture, Discriminator, Generator, Normaliser, WorldModel, images_to_tensor
 
 
@@ -80,24 +79,6 @@ def split_episodes(data: Transitions, val_fraction: float, seed: int) -> tuple[n
     held = np.random.default_rng(seed).permutation(episodes)[: max(1, round(val_fraction * len(episodes)))]
     is_val = np.isin(data.episode_index[data.index], held)
     return np.flatnonzero(~is_val), np.flatnonzero(is_val)
-
-
-def dataset_hash(root: str | Path) -> str:
-    """Content hash of a dataset's files (provenance of every run)."""
-    digest = hashlib.sha256()
-    for path in sorted(Path(root).rglob("*")):
-        if path.is_file():
-            digest.update(str(path.relative_to(root)).encode())
-            digest.update(path.read_bytes())
-    return digest.hexdigest()[:16]
-
-
-def git_revision() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              cwd=Path(__file__).parent, timeout=5).stdout.strip() or "unknown"
-    except OSError:
-        return "unknown"
 
 
 class _Batches:

@@ -1,0 +1,192 @@
+"""A2C, A3C and ADQN: their maths, that they learn CartPole-v1, concurrency, determinism, checkpoints, CLI."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from train import a2c, a3c, adqn
+from train.a2c import nstep_returns
+from train.adqn import double_q_targets
+from train.discrete import DiscretePolicy, RLConfig, make_env
+
+# Settings that learn CartPole in seconds (Table 5.1's are for the coverage env: lr 1e-4, gamma 0.9).
+CARTPOLE = {
+    "a2c": {"lr": 7e-4, "gamma": 0.99, "update_every": 10, "workers": 8, "entropy_coef": 0.0, "episodes": 1200},
+    "a3c": {"lr": 1e-3, "gamma": 0.99, "update_every": 10, "workers": 2, "episodes": 1500},
+    "adqn": {"lr": 5e-4, "gamma": 0.99, "update_every": 5, "workers": 2, "target_update": 500,
+             "epsilon_decay": 0.5, "episodes": 3000},
+}
+MODULES = {"a2c": a2c, "a3c": a3c, "adqn": adqn}
+
+
+def cartpole(algo: str, out: Path, **overrides: object) -> RLConfig:
+    settings = {"env": "CartPole-v1", "hidden": (64, 64), "seed": 0, **CARTPOLE[algo], **overrides}
+    return RLConfig(algo=algo, output=str(out), **settings)
+
+
+def mean_return(policy, cfg: RLConfig, episodes: int = 20) -> float:
+    env = make_env(cfg)
+    total = 0.0
+    for i in range(episodes):
+        obs, _ = env.reset(seed=10_000 + i)
+        done = False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(policy(obs))
+            total += reward
+            done = terminated or truncated
+    return total / episodes
+
+
+def test_nstep_returns_by_hand():
+    rewards = np.ones((3, 1))
+    no_end = np.zeros((3, 1), dtype=bool)
+    boot = np.full((3, 1), np.nan)
+    boot[-1] = 4.0
+    np.testing.assert_allclose(nstep_returns(rewards, no_end, boot, 0.5)[:, 0], [2.25, 2.5, 3.0])
+    ended = no_end.copy()
+    ended[1] = True  # the episode terminates after step 1; step 2 starts the next one
+    np.testing.assert_allclose(nstep_returns(rewards, ended, boot, 0.5)[:, 0], [1.5, 1.0, 3.0])
+    cut = boot.copy()
+    cut[1] = 10.0  # truncated after step 1: continue from the value of its last observation
+    np.testing.assert_allclose(nstep_returns(rewards, no_end, cut, 0.5)[:, 0], [1 + 0.5 * 6, 6.0, 3.0])
+
+
+def test_double_q_target_selects_with_main_and_values_with_target():
+    main, target = torch.nn.Linear(1, 2, bias=True), torch.nn.Linear(1, 2, bias=True)
+    with torch.no_grad():
+        main.weight.zero_(), target.weight.zero_()
+        main.bias.copy_(torch.tensor([0.0, 1.0]))  # main prefers action 1
+        target.bias.copy_(torch.tensor([5.0, 2.0]))  # target would prefer action 0 (plain DQN's max)
+    y = double_q_targets(torch.tensor([1.0, 1.0]), torch.zeros(2, 1), torch.tensor([False, True]), main, target, 0.9)
+    np.testing.assert_allclose(y.numpy(), [1.0 + 0.9 * 2.0, 1.0])
+
+
+@pytest.mark.parametrize("algo", ["a2c", "a3c", "adqn"])
+def test_learns_cartpole_well_above_random(algo, tmp_path):
+    cfg = cartpole(algo, tmp_path / algo)
+    rng = np.random.default_rng(0)
+    random_return = mean_return(lambda obs: int(rng.integers(2)), cfg)
+    run = MODULES[algo].train(cfg, progress=False)
+    learned = mean_return(DiscretePolicy.load(run, deterministic=True), cfg)
+    assert learned > 3 * random_return, (learned, random_return)
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert len(rows) == cfg.episodes and rows[-1]["moving_average"] > rows[0]["moving_average"]
+    assert len(list((run / "checkpoints").glob("*.safetensors"))) == cfg.checkpoints
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["a2c", "a3c", "adqn"])
+def test_solves_cartpole(algo, tmp_path):
+    """The full "solved" check: average return of at least 195 over 100 consecutive episodes."""
+    episodes = {"a2c": 3000, "a3c": 5000, "adqn": 8000}[algo]
+    cfg = cartpole(algo, tmp_path / algo, episodes=episodes)
+    run = MODULES[algo].train(cfg, progress=False)
+    assert mean_return(DiscretePolicy.load(run, deterministic=True), cfg, episodes=100) >= 195
+
+
+def test_a3c_workers_update_the_shared_model_concurrently(tmp_path):
+    cfg = cartpole("a3c", tmp_path / "a3c", workers=3, episodes=150)
+    run = a3c.train(cfg, progress=False)
+    updates = json.loads((run / "summary.json").read_text())["worker_updates"]
+    assert set(updates) == {"0", "1", "2"}
+    first_to_finish = min(updates.values(), key=lambda u: u["last"])
+    overlapping = [u for u in updates.values() if u is not first_to_finish and u["first"] < first_to_finish["last"]]
+    assert len(overlapping) >= 2  # the others pushed updates while the first was still working
+
+
+@pytest.mark.parametrize("backend", ["ray"])
+def test_adqn_on_ray_actors(backend, tmp_path):
+    cfg = cartpole("adqn", tmp_path / "adqn", workers=2, episodes=60, backend=backend)
+    run = adqn.train(cfg, progress=False)
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["backend"] == "ray" and summary["episodes"] == 60
+    assert set(summary["worker_updates"]) == {"0", "1"}
+    assert summary["training_parameters"] == 3 * summary["model_parameters"]  # global (+target) and 2 copies
+
+
+def test_a2c_is_deterministic_by_seed(tmp_path):
+    def returns(seed: int, name: str) -> list[float]:
+        run = a2c.train(cartpole("a2c", tmp_path / name, episodes=60, seed=seed), progress=False)
+        return [json.loads(line)["return"] for line in (run / "metrics.jsonl").read_text().splitlines()]
+
+    first = returns(3, "a")
+    assert first == returns(3, "b")
+    assert first != returns(4, "c")
+
+
+def test_checkpoint_round_trip_and_damage(tmp_path):
+    run = a2c.train(cartpole("a2c", tmp_path / "run", episodes=40, checkpoints=2), progress=False)
+    checkpoints = sorted((run / "checkpoints").glob("*.safetensors"))
+    assert [c.name for c in checkpoints] == ["episode-000020.safetensors", "episode-000040.safetensors"]
+    policy = DiscretePolicy.load(run, deterministic=True)
+    obs = np.array([0.01, 0.0, -0.02, 0.0], dtype=np.float32)
+    with torch.no_grad():
+        from safetensors.torch import load_file
+
+        weights = load_file(str(checkpoints[-1]))
+        assert torch.equal(policy.model.state_dict()["actor.1.weight"], weights["actor.1.weight"])
+    assert policy(obs) == DiscretePolicy.load(checkpoints[-1], deterministic=True)(obs)
+    checkpoints[-1].write_bytes(checkpoints[-1].read_bytes()[:100])
+    from mghdata.errors import BadInputError
+
+    with pytest.raises(BadInputError, match="cannot load checkpoint weights"):
+        DiscretePolicy.load(run)
+    with pytest.raises(BadInputError, match="not a run folder"):
+        DiscretePolicy.load(tmp_path)
+
+
+def test_train_refuses_continuous_actions(tmp_path):
+    from mghdata.errors import BadArgumentError
+
+    with pytest.raises(BadArgumentError, match="Discrete"):
+        make_env(RLConfig(algo="a2c", output=str(tmp_path / "x"), env="Pendulum-v1"))
+
+
+def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "mghdata.cli", *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=300)
+
+
+def test_coverage_train_eval_record_end_to_end(tmp_path):
+    """The coverage commands on a small arena: train two algorithms, evaluate with the baselines, record."""
+    config = tmp_path / "small.yaml"
+    config.write_text("env_options: {grid_size: 24, users_per_group: 3, episode_steps: 40}\nlr: 0.001\n")
+    for algo in ("a2c", "adqn"):
+        done = _cli("train", algo, "--config", str(config), "--steps", "8", "--workers", "2", "--update-every", "20",
+                    "-o", str(tmp_path / algo), cwd=tmp_path)
+        assert done.returncode == 0, done.stderr
+        assert "episodes in" in done.stdout
+    done = _cli("eval", "coverage", str(tmp_path / "a2c"), str(tmp_path / "adqn"), "--greedy-runs", "2",
+                "-o", str(tmp_path / "report"), cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    metrics = json.loads((tmp_path / "report" / "metrics.json").read_text())
+    names = [row["algorithm"] for row in metrics["table"]]
+    assert names == ["a2c", "adqn", "greedy", "greedy-formation", "static"]
+    greedy = metrics["table"][2]
+    static = metrics["table"][4]
+    assert greedy["mean_sinr_db"] > static["mean_sinr_db"]  # the baseline does something
+    assert (tmp_path / "report" / "report.html").exists() and (tmp_path / "report" / "sinr_cdf.png").exists()
+    assert len(metrics["series"]["a2c"]["test_mean_sinr"]) == 8 * 40  # each of the 8 checkpoints flew the trace
+    done = _cli("record", "--source", "coverage", "--pilot", f"policy:{tmp_path / 'adqn'}", "--episodes", "2",
+                "-o", str(tmp_path / "cov.mcap"), cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    from mghdata.log.reader import FlightLogReader
+
+    states = [m.json() for m in FlightLogReader(tmp_path / "cov.mcap").messages(topics=["/coverage/state"])]
+    assert len(states) == 80 and len(states[0]["sinr_db"]) == 12 and len(states[0]["uav_cells"]) == 4
+
+
+def test_coverage_cli_bad_inputs(tmp_path):
+    done = _cli("eval", "coverage", str(tmp_path / "missing"), "-o", str(tmp_path / "r"), cwd=tmp_path)
+    assert done.returncode == 1 and "Traceback" not in done.stderr and "missing" in done.stderr
+    done = _cli("record", "--source", "coverage", "--pilot", "expert", "-o", str(tmp_path / "c.mcap"), cwd=tmp_path)
+    assert done.returncode == 1 and "coverage pilots are" in done.stderr
+    done = _cli("train", "a2c", "--env", "NoSuchEnv-v9", "-o", str(tmp_path / "x"), cwd=tmp_path)
+    assert done.returncode == 1 and "NoSuchEnv-v9" in done.stderr and "Traceback" not in done.stderr
