@@ -190,3 +190,30 @@ def test_coverage_cli_bad_inputs(tmp_path):
     assert done.returncode == 1 and "coverage pilots are" in done.stderr
     done = _cli("train", "a2c", "--env", "NoSuchEnv-v9", "-o", str(tmp_path / "x"), cwd=tmp_path)
     assert done.returncode == 1 and "NoSuchEnv-v9" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_coverage_recording_interrupted_by_ctrl_c_is_complete(tmp_path):
+    import signal
+    import time
+
+    from mcap.reader import make_reader
+
+    from mghdata.log.reader import FlightLogReader
+
+    path = tmp_path / "cov.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "mghdata.cli", "record", "--source", "coverage", "--pilot", "greedy",
+                             "--episodes", "50", "-o", str(path)], stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    deadline = time.time() + 60
+    while not (path.exists() and path.stat().st_size > 20_000):
+        assert proc.poll() is None and time.time() < deadline, proc.stderr.read()
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and err.strip().startswith("interrupted:") and "Traceback" not in err
+    steps = int(err.split(" steps")[0].split()[-1])
+    with path.open("rb") as f:
+        assert make_reader(f).get_summary() is not None  # a finished file: summary and index written
+    assert sum(1 for _ in FlightLogReader(path).messages(["/coverage/state"])) == steps > 0
+    events = [m.json() for m in FlightLogReader(path).messages(["/episode"])]
+    assert [e["event"] for e in events] == ["start", "end"] * (len(events) // 2)  # every episode closed
+    assert events[-1]["outcome"] in ("interrupted", "timeout")

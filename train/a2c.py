@@ -18,7 +18,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from train.discrete import RLConfig, RunFolder, build_model, count_parameters, env_dims, make_env, sample_actions
+from train.discrete import (
+    RLConfig,
+    RunFolder,
+    build_model,
+    count_parameters,
+    env_dims,
+    episode_extras,
+    make_env,
+    sample_actions,
+    set_learning_rate,
+)
 from train.progress import episode_progress
 
 
@@ -100,18 +110,14 @@ def train(cfg: RLConfig, overwrite: bool = False, progress: bool = True) -> Path
             optimiser.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm)
+            set_learning_rate(optimiser, cfg, run.episodes)
             optimiser.step()
             for ret, info in finished:
                 if run.episodes >= cfg.episodes:
                     break
-                if run.log_episode(ret, **_episode_extras(info), **stats):
+                if run.log_episode(ret, **episode_extras(info), **stats):
                     run.save_checkpoint(model, n_obs, n_actions)
                 advance()
     params = count_parameters(model)
     run.finish(model_parameters=params, training_parameters=params)
     return run.path
-
-
-def _episode_extras(info: dict) -> dict:
-    """Coverage episodes also log their last step's mean SINR."""
-    return {"last_mean_sinr_db": info["mean_sinr_db"]} if "mean_sinr_db" in info else {}

@@ -26,7 +26,16 @@ import numpy as np
 import torch
 
 from mghdata.errors import MghdataError
-from train.discrete import RLConfig, RunFolder, build_model, count_parameters, env_dims, make_env
+from train.discrete import (
+    RLConfig,
+    RunFolder,
+    build_model,
+    count_parameters,
+    env_dims,
+    episode_extras,
+    make_env,
+    set_learning_rate,
+)
 from train.progress import episode_progress
 
 
@@ -87,6 +96,7 @@ class ParameterServer:
                 for p, g in zip(self.model.parameters(), grads):
                     p.grad = torch.from_numpy(g)
                 torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.max_grad_norm)
+                set_learning_rate(self.optimiser, self.cfg, self.run.episodes)
                 self.optimiser.step()
                 self.updates += 1
                 self.update_log.append((worker, self.updates))
@@ -163,8 +173,7 @@ class Worker:
         self.episode_return += reward
         finished = None
         if terminated or truncated:
-            extras = {"last_mean_sinr_db": info["mean_sinr_db"]} if "mean_sinr_db" in info else {}
-            finished = (float(self.episode_return), extras)
+            finished = (float(self.episode_return), episode_extras(info))
             self.episode_return = 0.0
             self.obs, _ = self.env.reset()
         else:

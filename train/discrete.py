@@ -48,6 +48,8 @@ class RLConfig:
     episodes: int = 1000
     """Training episodes over all workers together (the unit of --steps for these stages)."""
     lr: float = 1e-4
+    lr_schedule: str = "constant"
+    """``constant``, or ``linear``: annealed to 0 over the episodes (Mnih et al. 2016; steadies the final policy)."""
     gamma: float = 0.9
     workers: int = 16
     """Parallel environments (A2C) or asynchronous workers (A3C, ADQN)."""
@@ -85,8 +87,17 @@ class RLConfig:
         for name in ("episodes", "workers", "update_every", "checkpoints", "uavs"):
             if getattr(self, name) < 1:
                 raise BadArgumentError(f"--{name.replace('_', '-')} must be at least 1")
+        if self.lr_schedule not in ("constant", "linear"):
+            raise BadArgumentError(f"lr_schedule must be constant or linear, got {self.lr_schedule!r}")
         if not 0 < self.gamma <= 1 or self.lr <= 0:
             raise BadArgumentError("--gamma must be in (0, 1] and --lr positive")
+
+
+def set_learning_rate(optimiser: torch.optim.Optimizer, cfg: RLConfig, episodes_done: int) -> None:
+    """Apply the learning-rate schedule for the episodes finished so far."""
+    lr = cfg.lr if cfg.lr_schedule == "constant" else cfg.lr * max(0.0, 1.0 - episodes_done / cfg.episodes)
+    for group in optimiser.param_groups:
+        group["lr"] = lr
 
 
 # --- environments ----------------------------------------------------------------------------------
@@ -109,6 +120,11 @@ def make_env(cfg: RLConfig, test: bool = False) -> gym.Env:
         raise BadArgumentError(f"--env {cfg.env} has a {type(env.action_space).__name__} action space; "
                                "these learners need Discrete")
     return env
+
+
+def episode_extras(info: dict) -> dict:
+    """What an episode's last ``info`` adds to its metrics row (coverage: the last step's mean SINR)."""
+    return {"last_mean_sinr_db": info["mean_sinr_db"]} if "mean_sinr_db" in info else {}
 
 
 def env_dims(env: gym.Env) -> tuple[int, int]:
