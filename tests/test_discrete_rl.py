@@ -17,11 +17,13 @@ from train.adqn import double_q_targets
 from train.discrete import DiscretePolicy, RLConfig, make_env
 
 # Settings that learn CartPole in seconds (Table 5.1's are for the coverage env: lr 1e-4, gamma 0.9).
+# The asynchronous learners run one worker here so the learning checks are deterministic for their seed;
+# concurrency has its own tests below.
 CARTPOLE = {
     "a2c": {"lr": 7e-4, "gamma": 0.99, "update_every": 10, "workers": 8, "entropy_coef": 0.0, "episodes": 1200},
-    "a3c": {"lr": 1e-3, "gamma": 0.99, "update_every": 10, "workers": 2, "episodes": 1500},
-    "adqn": {"lr": 5e-4, "gamma": 0.99, "update_every": 5, "workers": 2, "target_update": 500,
-             "epsilon_decay": 0.5, "episodes": 3000},
+    "a3c": {"lr": 1e-3, "gamma": 0.9, "update_every": 10, "workers": 1, "episodes": 600},
+    "adqn": {"lr": 1e-3, "gamma": 0.9, "update_every": 5, "workers": 1, "target_update": 250, "q_loss": "huber",
+             "lr_schedule": "linear", "episodes": 1200},
 }
 MODULES = {"a2c": a2c, "a3c": a3c, "adqn": adqn}
 
@@ -85,7 +87,7 @@ def test_learns_cartpole_well_above_random(algo, tmp_path):
 @pytest.mark.parametrize("algo", ["a2c", "a3c", "adqn"])
 def test_solves_cartpole(algo, tmp_path):
     """The full "solved" check: average return of at least 195 over 100 consecutive episodes."""
-    episodes = {"a2c": 3000, "a3c": 5000, "adqn": 8000}[algo]
+    episodes = {"a2c": 3000, "a3c": 1500, "adqn": 3000}[algo]
     cfg = cartpole(algo, tmp_path / algo, episodes=episodes)
     run = MODULES[algo].train(cfg, progress=False)
     assert mean_return(DiscretePolicy.load(run, deterministic=True), cfg, episodes=100) >= 195
