@@ -87,7 +87,7 @@ def test_learns_cartpole_well_above_random(algo, tmp_path):
 @pytest.mark.parametrize("algo", ["a2c", "a3c", "adqn"])
 def test_solves_cartpole(algo, tmp_path):
     """The full "solved" check: average return of at least 195 over 100 consecutive episodes."""
-    episodes = {"a2c": 3000, "a3c": 1500, "adqn": 3000}[algo]
+    episodes = {"a2c": 1500, "a3c": 1500, "adqn": 2000}[algo]
     cfg = cartpole(algo, tmp_path / algo, episodes=episodes)
     run = MODULES[algo].train(cfg, progress=False)
     assert mean_return(DiscretePolicy.load(run, deterministic=True), cfg, episodes=100) >= 195
