@@ -404,6 +404,10 @@ def _discrete_command(algo: str):
         lr: Annotated[float | None, typer.Option(help="Learning rate [default: 1e-4].")] = None,
         gamma: Annotated[float | None, typer.Option(help="Discount factor [default: 0.9].")] = None,
         update_every: Annotated[int | None, typer.Option(help="Steps between updates [default: 50].")] = None,
+        factored: Annotated[bool | None, typer.Option("--factored/--joint", help="Coverage: per-UAV output heads "
+                                                      "summed into the joint action's (5n outputs) or one output "
+                                                      "per joint action (5**n, the dissertation's) [default: "
+                                                      "joint].")] = None,
         backend: Annotated[str | None, typer.Option(help="a3c/adqn workers: threads or ray "
                                                          "[default: threads].")] = None,
         ray_address: Annotated[str | None, typer.Option(help="Join this Ray cluster (e.g. auto).")] = None,
@@ -416,7 +420,8 @@ def _discrete_command(algo: str):
         from train.discrete import RLConfig
 
         flags = {"env": env, "uavs": uavs, "reward": reward, "episodes": steps, "workers": workers, "lr": lr,
-                 "gamma": gamma, "update_every": update_every, "backend": backend, "ray_address": ray_address,
+                 "gamma": gamma, "update_every": update_every, "factored": factored, "backend": backend,
+                 "ray_address": ray_address,
                  "seed": seed}
         cfg = _build_config(RLConfig, config, flags, algo=algo, output=str(output))
         run = importlib.import_module(f"train.{algo}").train(cfg, overwrite=overwrite)

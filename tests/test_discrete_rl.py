@@ -70,6 +70,23 @@ def test_double_q_target_selects_with_main_and_values_with_target():
     np.testing.assert_allclose(y.numpy(), [1.0 + 0.9 * 2.0, 1.0])
 
 
+def test_factored_head_sums_per_uav_terms_into_joint_actions():
+    from mghdata.sim.coverage import decode_joint_action
+    from train.discrete import FactoredJointHead
+
+    head = FactoredJointHead(3, n_agents=4, n_moves=5)
+    x = torch.randn(2, 3)
+    joint = head(x)
+    per_uav = head.linear(x).view(2, 4, 5)
+    digits = decode_joint_action(np.arange(625), 4)
+    expected = np.stack([[per_uav[b, np.arange(4), d].sum().item() for d in digits] for b in range(2)])
+    np.testing.assert_allclose(joint.detach().numpy(), expected, rtol=1e-5, atol=1e-6)
+    # As logits: a product of independent per-UAV categoricals.
+    joint_p = torch.softmax(joint[0], -1).view(5, 5, 5, 5)  # axes: UAV 3, 2, 1, 0 (UAV 0 is the last digit)
+    uav0 = torch.softmax(per_uav[0, 0], -1)
+    torch.testing.assert_close(joint_p.sum((0, 1, 2)), uav0)
+
+
 @pytest.mark.parametrize("algo", ["a2c", "a3c", "adqn"])
 def test_learns_cartpole_well_above_random(algo, tmp_path):
     cfg = cartpole(algo, tmp_path / algo)

@@ -57,6 +57,9 @@ class RLConfig:
     update_every: int = 50
     """Steps between gradient updates (A2C/A3C: the n of the n-step return; ADQN: T_update)."""
     hidden: tuple[int, ...] = (100, 100)
+    factored: bool = False
+    """Coverage: predict per-UAV move logits / Q terms and sum them into the joint ones (5n outputs instead
+    of 5**n; not in the dissertation, which uses one output per joint action)."""
     entropy_coef: float = 0.01
     """Entropy bonus of the actor-critics (not in Table 5.1; OpenAI baselines' A2C default)."""
     target_update: int = 1000
@@ -89,6 +92,8 @@ class RLConfig:
                 raise BadArgumentError(f"--{name.replace('_', '-')} must be at least 1")
         if self.lr_schedule not in ("constant", "linear"):
             raise BadArgumentError(f"lr_schedule must be constant or linear, got {self.lr_schedule!r}")
+        if self.factored and self.env != "coverage":
+            raise BadArgumentError("--factored needs the coverage env (its actions are the UAVs' joint moves)")
         if not 0 < self.gamma <= 1 or self.lr <= 0:
             raise BadArgumentError("--gamma must be in (0, 1] and --lr positive")
 
@@ -134,13 +139,41 @@ def env_dims(env: gym.Env) -> tuple[int, int]:
 
 # --- networks --------------------------------------------------------------------------------------
 
-def mlp(n_in: int, n_out: int, hidden: tuple[int, ...]) -> nn.Sequential:
-    """Flatten, then ReLU hidden layers (the dissertation's 2x100), then a linear output."""
+class FactoredJointHead(nn.Module):
+    """Joint-action outputs as a sum of per-agent terms: ``out[a] = sum_i h_i[digit_i(a)]``.
+
+    For n agents with k moves each (the coverage env's 5**n joint actions, agent i
+    being base-k digit i), the layer predicts n*k numbers instead of k**n. As logits
+    this is a product of independent per-UAV categoricals; as Q values an additive
+    (VDN-style) decomposition whose argmax is each agent's own argmax.
+    """
+
+    def __init__(self, n_in: int, n_agents: int, n_moves: int) -> None:
+        super().__init__()
+        self.linear = nn.Linear(n_in, n_agents * n_moves)
+        joint = torch.arange(n_moves ** n_agents)
+        digits = (joint[:, None] // n_moves ** torch.arange(n_agents)) % n_moves
+        combine = torch.zeros(len(joint), n_agents * n_moves)
+        combine[joint[:, None], torch.arange(n_agents) * n_moves + digits] = 1.0
+        self.register_buffer("combine", combine, persistent=False)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.linear(x) @ self.combine.T
+
+
+def mlp(n_in: int, n_out: int, hidden: tuple[int, ...], factors: int | None = None) -> nn.Sequential:
+    """Flatten, then ReLU hidden layers (the dissertation's 2x100), then a linear (or factored) output."""
     layers: list[nn.Module] = [nn.Flatten()]
     for width in hidden:
         layers += [nn.Linear(n_in, width), nn.ReLU()]
         n_in = width
-    layers.append(nn.Linear(n_in, n_out))
+    if factors:
+        n_moves = round(n_out ** (1 / factors))
+        if n_moves ** factors != n_out:
+            raise BadArgumentError(f"{n_out} actions are not {factors} agents' joint moves")
+        layers.append(FactoredJointHead(n_in, factors, n_moves))
+    else:
+        layers.append(nn.Linear(n_in, n_out))
     return nn.Sequential(*layers)
 
 
@@ -149,9 +182,9 @@ class ActorCritic(nn.Module):
 
     kind = "actor_critic"
 
-    def __init__(self, n_obs: int, n_actions: int, hidden: tuple[int, ...]) -> None:
+    def __init__(self, n_obs: int, n_actions: int, hidden: tuple[int, ...], factors: int | None = None) -> None:
         super().__init__()
-        self.actor = mlp(n_obs, n_actions, hidden)
+        self.actor = mlp(n_obs, n_actions, hidden, factors)
         self.critic = mlp(n_obs, 1, hidden)
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -163,9 +196,9 @@ class QNetwork(nn.Module):
 
     kind = "q"
 
-    def __init__(self, n_obs: int, n_actions: int, hidden: tuple[int, ...]) -> None:
+    def __init__(self, n_obs: int, n_actions: int, hidden: tuple[int, ...], factors: int | None = None) -> None:
         super().__init__()
-        self.q = mlp(n_obs, n_actions, hidden)
+        self.q = mlp(n_obs, n_actions, hidden, factors)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.q(obs)
@@ -173,7 +206,7 @@ class QNetwork(nn.Module):
 
 def build_model(cfg: RLConfig, n_obs: int, n_actions: int) -> nn.Module:
     cls = QNetwork if cfg.algo == "adqn" else ActorCritic
-    return cls(n_obs, n_actions, cfg.hidden)
+    return cls(n_obs, n_actions, cfg.hidden, cfg.uavs if cfg.factored else None)
 
 
 def sample_actions(logits: torch.Tensor, rng: np.random.Generator) -> np.ndarray:
@@ -241,7 +274,8 @@ def save_checkpoint(path: Path, model: nn.Module, cfg: RLConfig, n_obs: int, n_a
     save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(path))
     sidecar = {"format_version": FORMAT_VERSION, "algo": cfg.algo, "kind": model.kind, "n_obs": n_obs,
                "n_actions": n_actions, "hidden": list(cfg.hidden), "episode": episode, "env": cfg.env,
-               "uavs": cfg.uavs, "reward": cfg.reward, "env_options": cfg.env_options}
+               "uavs": cfg.uavs, "reward": cfg.reward, "env_options": cfg.env_options,
+               "factors": cfg.uavs if cfg.factored else None}
     path.with_suffix(".json").write_text(json.dumps(sidecar, indent=2))
 
 
@@ -280,7 +314,7 @@ class DiscretePolicy:
         try:
             meta = json.loads(sidecar.read_text())
             model_cls = {"actor_critic": ActorCritic, "q": QNetwork}[meta["kind"]]
-            model = model_cls(int(meta["n_obs"]), int(meta["n_actions"]), tuple(meta["hidden"]))
+            model = model_cls(int(meta["n_obs"]), int(meta["n_actions"]), tuple(meta["hidden"]), meta.get("factors"))
         except FileNotFoundError:
             raise BadInputError("checkpoint has no JSON sidecar beside it", sidecar) from None
         except (json.JSONDecodeError, KeyError, TypeError, ValueError):
