@@ -404,6 +404,7 @@ def _discrete_command(algo: str):
         lr: Annotated[float | None, typer.Option(help="Learning rate [default: 1e-4].")] = None,
         gamma: Annotated[float | None, typer.Option(help="Discount factor [default: 0.9].")] = None,
         update_every: Annotated[int | None, typer.Option(help="Steps between updates [default: 50].")] = None,
+        entropy_coef: Annotated[float | None, typer.Option(help="a2c/a3c entropy bonus [default: 0.01].")] = None,
         factored: Annotated[bool | None, typer.Option("--factored/--joint", help="Coverage: per-UAV output heads "
                                                       "summed into the joint action's (5n outputs) or one output "
                                                       "per joint action (5**n, the dissertation's) [default: "
@@ -420,7 +421,8 @@ def _discrete_command(algo: str):
         from train.discrete import RLConfig
 
         flags = {"env": env, "uavs": uavs, "reward": reward, "episodes": steps, "workers": workers, "lr": lr,
-                 "gamma": gamma, "update_every": update_every, "factored": factored, "backend": backend,
+                 "gamma": gamma, "update_every": update_every, "entropy_coef": entropy_coef, "factored": factored,
+                 "backend": backend,
                  "ray_address": ray_address,
                  "seed": seed}
         cfg = _build_config(RLConfig, config, flags, algo=algo, output=str(output))
