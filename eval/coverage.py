@@ -140,6 +140,13 @@ def _aggregate(groups: dict[str, dict], outage_db: float, env: CoverageEnv) -> d
             "test_trace_seed": TEST_TRACE_SEED, "environment": {k: v for k, v in vars(env.cfg).items()}}
 
 
+def _save(plt: object, fig: object, out: Path, name: str) -> str:
+    fig.tight_layout()
+    fig.savefig(out / name, dpi=110)
+    plt.close(fig)
+    return name
+
+
 def _plots(metrics: dict, out: Path) -> list[str]:
     plt = pyplot()
     grid = np.array(metrics["sinr_grid_db"])
@@ -155,10 +162,7 @@ def _plots(metrics: dict, out: Path) -> list[str]:
     ax.set(xlabel="user SINR (dB)", ylabel="CDF", title="SINR of all users over the test episode (±1 std over seeds)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "sinr_cdf.png", dpi=110)
-    plt.close(fig)
-    files.append("sinr_cdf.png")
+    files.append(_save(plt, fig, out, "sinr_cdf.png"))
     learned = [r["algorithm"] for r in metrics["table"] if "test_mean_sinr" in metrics["series"][r["algorithm"]]]
     if learned:
         fig, axes = plt.subplots(1, 2, figsize=(12, 4))
@@ -175,19 +179,13 @@ def _plots(metrics: dict, out: Path) -> list[str]:
         for ax in axes:
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(out / "sinr_over_time.png", dpi=110)
-        plt.close(fig)
-        files.append("sinr_over_time.png")
+        files.append(_save(plt, fig, out, "sinr_over_time.png"))
         fig, ax = plt.subplots(figsize=(5, 3.5))
         rows = [r for r in metrics["table"] if r["algorithm"] in learned]
         ax.bar([r["algorithm"] for r in rows], [r["train_time_s"] / 60 for r in rows],
                yerr=[r["train_time_s_std"] / 60 for r in rows], capsize=4)
         ax.set(ylabel="minutes", title="Training time")
-        fig.tight_layout()
-        fig.savefig(out / "training_time.png", dpi=110)
-        plt.close(fig)
-        files.append("training_time.png")
+        files.append(_save(plt, fig, out, "training_time.png"))
     return files
 
 
