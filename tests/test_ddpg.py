@@ -1,0 +1,71 @@
+"""DDPG + HER on a tiny state-only goal task: it must reach goals far more often than a random policy."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from train.ddpg import DDPG, DDPGConfig, EpisodeBuffer
+from train.her import HerConfig
+
+STEPS, SPEED, TOLERANCE = 20, 0.1, 0.1
+
+
+def reward(achieved: np.ndarray, desired: np.ndarray, info: dict) -> np.ndarray:
+    """Sparse: 1 within TOLERANCE of the goal (batched, like QuadRoom's compute_reward)."""
+    return (np.linalg.norm(achieved - desired, axis=-1) < TOLERANCE).astype(np.float32)
+
+
+def fly(rng: np.random.Generator, act) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A point in [-1, 1]^2 moved by velocity commands toward a random goal; returns the episode."""
+    position, goal = rng.uniform(-1, 1, 2), rng.uniform(-1, 1, 2)
+    positions, actions = [position.copy()], []
+    for _ in range(STEPS):
+        a = np.asarray(act(position, goal), dtype=np.float32)
+        position = np.clip(position + SPEED * a, -1, 1)
+        positions.append(position.copy())
+        actions.append(a)
+    positions = np.array(positions, dtype=np.float32)
+    return positions, positions, goal.astype(np.float32), np.array(actions)
+
+
+def success_rate(act, episodes: int = 100, seed: int = 123) -> float:
+    """Share of episodes that end within TOLERANCE of their goal."""
+    rng = np.random.default_rng(seed)
+    hits = []
+    for _ in range(episodes):
+        _, achieved, goal, _ = fly(rng, act)
+        hits.append(reward(achieved[-1], goal, {}))
+    return float(np.mean(hits))
+
+
+def train(her: HerConfig | None, episodes: int = 300, seed: int = 0) -> DDPG:
+    rng = np.random.default_rng(seed)
+    agent = DDPG(2, 2, 2, DDPGConfig(hidden=(64, 64), batch_size=128), seed=seed)
+    buffer = EpisodeBuffer()
+    for _ in range(episodes):
+        buffer.add_episode(*fly(rng, lambda s, g: agent.act(s, g, rng)))
+        for _ in range(10):
+            agent.update(buffer.sample(128, rng, her, reward))
+    return agent
+
+
+def test_buffer_stores_transitions_of_whole_episodes():
+    rng = np.random.default_rng(0)
+    buffer = EpisodeBuffer()
+    for _ in range(3):
+        buffer.add_episode(*fly(rng, lambda s, g: np.zeros(2)))
+    assert len(buffer) == 3 * STEPS and buffer.episodes == 3
+    batch = buffer.sample(64, rng, None, reward)
+    assert batch["obs"].shape == (64, 2) and batch["goal"].shape == (64, 2)
+    np.testing.assert_array_equal(batch["obs"], batch["next_obs"])  # a zero command does not move the point
+
+
+def test_ddpg_her_reaches_goals_far_more_often_than_random_and_than_ddpg_alone():
+    rng = np.random.default_rng(5)
+    random_rate = success_rate(lambda s, g: rng.uniform(-1, 1, 2))
+    with_her = train(HerConfig("future", k=4))
+    plain = train(None)
+    learned = success_rate(lambda s, g: with_her.act(s, g))
+    assert learned >= 0.8 and learned > random_rate + 0.6, (learned, random_rate)
+    # Sparse reward, 300 episodes: without hindsight goals DDPG barely ever sees a reward.
+    assert learned > success_rate(lambda s, g: plain.act(s, g)) + 0.5

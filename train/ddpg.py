@@ -1,0 +1,141 @@
+"""DDPG with an episode replay buffer and optional HER: the learning core of the MGH stage (issue 5).
+
+Goal-conditioned actor ``pi(s, g) -> a in [-1, 1]^n`` and critic ``Q(s, g, a)``,
+target networks with soft updates (``tau``), Gaussian exploration noise and the
+HER paper's L2 penalty on the actor's pre-noise actions. Observations here are
+flat vectors; the image encoder of the QuadRoom stage plugs in front of both.
+The buffer stores whole episodes so HER (``train.her``) can relabel goals from
+the same trajectory, real or generated. Episodes are treated as time-limited
+(``done`` is 0): the QuadRoom stage adds its terminations (success, collision).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from train.her import HerConfig, episode_bounds, relabel
+
+
+@dataclass(frozen=True)
+class DDPGConfig:
+    gamma: float = 0.98
+    tau: float = 0.05
+    """Soft target update rate (HER paper: polyak 0.95)."""
+    actor_lr: float = 1e-3
+    critic_lr: float = 1e-3
+    batch_size: int = 256
+    hidden: tuple[int, ...] = (256, 256)
+    exploration_noise: float = 0.2
+    """Gaussian action noise (std, in action units) while collecting."""
+    random_action_prob: float = 0.2
+    """Chance of a uniformly random action while collecting (HER paper: 0.3)."""
+    action_l2: float = 1.0
+    """Penalty on the actor's squared actions (HER paper)."""
+
+
+def _mlp(n_in: int, n_out: int, hidden: tuple[int, ...]) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for width in hidden:
+        layers += [nn.Linear(n_in, width), nn.ReLU()]
+        n_in = width
+    return nn.Sequential(*layers, nn.Linear(n_in, n_out))
+
+
+class DDPG:
+    """Actor, critic, their targets and optimisers, and one update from a batch."""
+
+    def __init__(self, obs_dim: int, goal_dim: int, action_dim: int, cfg: DDPGConfig, seed: int = 0) -> None:
+        torch.manual_seed(seed)
+        self.cfg, self.action_dim = cfg, action_dim
+        self.actor = _mlp(obs_dim + goal_dim, action_dim, cfg.hidden)
+        self.critic = _mlp(obs_dim + goal_dim + action_dim, 1, cfg.hidden)
+        self.actor_target = _mlp(obs_dim + goal_dim, action_dim, cfg.hidden)
+        self.critic_target = _mlp(obs_dim + goal_dim + action_dim, 1, cfg.hidden)
+        self.actor_target.load_state_dict(self.actor.state_dict())
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
+
+    def policy(self, obs: torch.Tensor, goal: torch.Tensor, target: bool = False) -> torch.Tensor:
+        net = self.actor_target if target else self.actor
+        return torch.tanh(net(torch.cat([obs, goal], -1)))
+
+    def q(self, obs: torch.Tensor, goal: torch.Tensor, action: torch.Tensor, target: bool = False) -> torch.Tensor:
+        net = self.critic_target if target else self.critic
+        return net(torch.cat([obs, goal, action], -1)).squeeze(-1)
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, goal: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+        """The policy's action; with ``rng``, explored (Gaussian noise or, sometimes, uniform)."""
+        a = self.policy(torch.as_tensor(obs, dtype=torch.float32)[None],
+                        torch.as_tensor(goal, dtype=torch.float32)[None])[0].numpy()
+        if rng is None:
+            return a
+        if rng.random() < self.cfg.random_action_prob:
+            return rng.uniform(-1, 1, self.action_dim).astype(np.float32)
+        return np.clip(a + rng.normal(0, self.cfg.exploration_noise, self.action_dim), -1, 1).astype(np.float32)
+
+    def update(self, batch: dict[str, np.ndarray]) -> dict[str, float]:
+        """One critic and one actor step on ``batch`` (obs, goal, action, reward, next_obs, done), then soft targets."""
+        t = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in batch.items()}
+        with torch.no_grad():
+            next_q = self.q(t["next_obs"], t["goal"], self.policy(t["next_obs"], t["goal"], target=True), target=True)
+            y = t["reward"] + self.cfg.gamma * (1 - t["done"]) * next_q
+        critic_loss = F.mse_loss(self.q(t["obs"], t["goal"], t["action"]), y)
+        self.critic_opt.zero_grad()
+        critic_loss.backward()
+        self.critic_opt.step()
+        pre = self.policy(t["obs"], t["goal"])
+        actor_loss = -self.q(t["obs"], t["goal"], pre).mean() + self.cfg.action_l2 * pre.pow(2).mean()
+        self.actor_opt.zero_grad()
+        actor_loss.backward()
+        self.actor_opt.step()
+        with torch.no_grad():
+            for net, target in ((self.actor, self.actor_target), (self.critic, self.critic_target)):
+                for p, tp in zip(net.parameters(), target.parameters()):
+                    tp.mul_(1 - self.cfg.tau).add_(self.cfg.tau * p)
+        return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item()}
+
+
+class EpisodeBuffer:
+    """Transitions stored episode by episode, sampled with or without HER relabelling."""
+
+    def __init__(self) -> None:
+        self._parts: dict[str, list[np.ndarray]] = {k: [] for k in
+                                                    ("obs", "next_obs", "action", "next_achieved", "desired",
+                                                     "episode")}
+        self._arrays: dict[str, np.ndarray] | None = None
+        self.episodes = 0
+
+    def add_episode(self, obs: np.ndarray, achieved: np.ndarray, desired: np.ndarray, actions: np.ndarray) -> None:
+        """One episode: ``obs``/``achieved`` have T+1 rows (the last is the final observation), ``actions`` T."""
+        steps = len(actions)
+        self._parts["obs"].append(np.asarray(obs[:-1], np.float32))
+        self._parts["next_obs"].append(np.asarray(obs[1:], np.float32))
+        self._parts["action"].append(np.asarray(actions, np.float32))
+        self._parts["next_achieved"].append(np.asarray(achieved[1:], np.float32))
+        self._parts["desired"].append(np.broadcast_to(np.asarray(desired, np.float32), (steps, len(desired))))
+        self._parts["episode"].append(np.full(steps, self.episodes))
+        self.episodes += 1
+        self._arrays = None
+
+    def __len__(self) -> int:
+        return sum(len(a) for a in self._parts["action"])
+
+    def sample(self, batch_size: int, rng: np.random.Generator, her: HerConfig | None,
+               compute_reward: Callable[[np.ndarray, np.ndarray, dict], np.ndarray]) -> dict[str, np.ndarray]:
+        if self._arrays is None:
+            self._arrays = {k: np.concatenate(v) for k, v in self._parts.items()}
+            self._arrays["start"], self._arrays["end"] = episode_bounds(self._arrays["episode"])
+        a = self._arrays
+        rows = rng.integers(0, len(a["action"]), batch_size)
+        labels = relabel(rows, a["start"], a["end"], a["next_achieved"], a["desired"], her or HerConfig(k=0), rng,
+                         compute_reward)
+        return {"obs": a["obs"][rows], "next_obs": a["next_obs"][rows], "action": a["action"][rows],
+                "goal": labels["goal"], "reward": labels["reward"], "done": np.zeros(batch_size, np.float32)}
