@@ -9,7 +9,7 @@ import numpy as np
 
 from mghdata.datasets import LeRobotFolder
 from mghdata.log.reader import FlightLogReader
-from mghdata.log.schemas import TOPIC_ACTION, TOPIC_EPISODE
+from mghdata.log.schemas import TOPIC_ACTION, TOPIC_DETECTION, TOPIC_EPISODE
 
 
 def info(path: str | Path) -> dict:
@@ -40,8 +40,9 @@ def mcap_info(path: str | Path) -> dict:
     }
     if outcomes or TOPIC_ACTION in counts:
         episodes = sum(outcomes.values())
-        summary.update(episodes=episodes, samples=counts[TOPIC_ACTION], outcomes=dict(outcomes),
-                       success_rate=outcomes["success"] / episodes if episodes else 0.0)
+        summary.update(episodes=episodes, samples=counts[TOPIC_ACTION], outcomes=dict(outcomes))
+        if TOPIC_DETECTION in counts or outcomes["success"]:  # a task with a success notion (not coverage)
+            summary["success_rate"] = outcomes["success"] / episodes if episodes else 0.0
     recording = reader.recording()
     if recording:
         summary["recording"] = {k: recording[k] for k in ("source", "vehicle", "pilot", "seed", "control_rate_hz",
