@@ -17,9 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 import torch.nn.functional as F
-from torch import nn
 
 from train.her import HerConfig, episode_bounds, relabel
+from train.nets import mlp
 
 
 @dataclass(frozen=True)
@@ -39,24 +39,16 @@ class DDPGConfig:
     """Penalty on the actor's squared actions (HER paper)."""
 
 
-def _mlp(n_in: int, n_out: int, hidden: tuple[int, ...]) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    for width in hidden:
-        layers += [nn.Linear(n_in, width), nn.ReLU()]
-        n_in = width
-    return nn.Sequential(*layers, nn.Linear(n_in, n_out))
-
-
 class DDPG:
     """Actor, critic, their targets and optimisers, and one update from a batch."""
 
     def __init__(self, obs_dim: int, goal_dim: int, action_dim: int, cfg: DDPGConfig, seed: int = 0) -> None:
         torch.manual_seed(seed)
         self.cfg, self.action_dim = cfg, action_dim
-        self.actor = _mlp(obs_dim + goal_dim, action_dim, cfg.hidden)
-        self.critic = _mlp(obs_dim + goal_dim + action_dim, 1, cfg.hidden)
-        self.actor_target = _mlp(obs_dim + goal_dim, action_dim, cfg.hidden)
-        self.critic_target = _mlp(obs_dim + goal_dim + action_dim, 1, cfg.hidden)
+        self.actor = mlp(obs_dim + goal_dim, action_dim, cfg.hidden)
+        self.critic = mlp(obs_dim + goal_dim + action_dim, 1, cfg.hidden)
+        self.actor_target = mlp(obs_dim + goal_dim, action_dim, cfg.hidden)
+        self.critic_target = mlp(obs_dim + goal_dim + action_dim, 1, cfg.hidden)
         self.actor_target.load_state_dict(self.actor.state_dict())
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)

@@ -23,6 +23,7 @@ from torch import nn
 
 from mghdata.errors import BadArgumentError, BadInputError
 from mghdata.outputs import check_output, remove_path
+from train.nets import mlp
 from train.provenance import git_revision
 
 ALGOS = ("a2c", "a3c", "adqn")
@@ -161,20 +162,14 @@ class FactoredJointHead(nn.Module):
         return self.linear(x) @ self.combine.T
 
 
-def mlp(n_in: int, n_out: int, hidden: tuple[int, ...], factors: int | None = None) -> nn.Sequential:
-    """Flatten, then ReLU hidden layers (the dissertation's 2x100), then a linear (or factored) output."""
-    layers: list[nn.Module] = [nn.Flatten()]
-    for width in hidden:
-        layers += [nn.Linear(n_in, width), nn.ReLU()]
-        n_in = width
-    if factors:
-        n_moves = round(n_out ** (1 / factors))
-        if n_moves ** factors != n_out:
-            raise BadArgumentError(f"{n_out} actions are not {factors} agents' joint moves")
-        layers.append(FactoredJointHead(n_in, factors, n_moves))
-    else:
-        layers.append(nn.Linear(n_in, n_out))
-    return nn.Sequential(*layers)
+def output_layer(n_in: int, n_out: int, factors: int | None) -> nn.Module:
+    """A linear layer to ``n_out`` actions, or the factored joint head of ``factors`` agents."""
+    if not factors:
+        return nn.Linear(n_in, n_out)
+    n_moves = round(n_out ** (1 / factors))
+    if n_moves ** factors != n_out:
+        raise BadArgumentError(f"{n_out} actions are not {factors} agents' joint moves")
+    return FactoredJointHead(n_in, factors, n_moves)
 
 
 class ActorCritic(nn.Module):
@@ -184,7 +179,7 @@ class ActorCritic(nn.Module):
 
     def __init__(self, n_obs: int, n_actions: int, hidden: tuple[int, ...], factors: int | None = None) -> None:
         super().__init__()
-        self.actor = mlp(n_obs, n_actions, hidden, factors)
+        self.actor = mlp(n_obs, n_actions, hidden, output_layer(hidden[-1] if hidden else n_obs, n_actions, factors))
         self.critic = mlp(n_obs, 1, hidden)
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -198,7 +193,7 @@ class QNetwork(nn.Module):
 
     def __init__(self, n_obs: int, n_actions: int, hidden: tuple[int, ...], factors: int | None = None) -> None:
         super().__init__()
-        self.q = mlp(n_obs, n_actions, hidden, factors)
+        self.q = mlp(n_obs, n_actions, hidden, output_layer(hidden[-1] if hidden else n_obs, n_actions, factors))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.q(obs)
