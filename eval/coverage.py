@@ -19,13 +19,14 @@ stay at their start cells).
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import yaml
 
 from eval.report import html_page, html_table, pyplot
+from mghdata.coverage_log import CoveragePilot, baseline_pilot
 from mghdata.envs.coverage import CoverageEnv
 from mghdata.errors import BadInputError
 from mghdata.outputs import staged_output
@@ -35,7 +36,7 @@ SINR_GRID = np.linspace(-30, 70, 401)
 """dB values where CDFs are sampled (so seeds can be averaged point by point)."""
 
 
-def fly_test(env: CoverageEnv, act: Callable[[np.ndarray, CoverageEnv], int], seed: int) -> np.ndarray:
+def fly_test(env: CoverageEnv, act: CoveragePilot, seed: int) -> np.ndarray:
     """One test episode; returns every user's SINR at every step, shape (steps, users)."""
     obs, _ = env.reset(seed=seed)
     sinr, truncated = [], False
@@ -99,12 +100,10 @@ def evaluate(runs: list[Path], greedy: bool = True, greedy_runs: int = 10, stati
                               "wall_time_s": meta["summary"]["wall_time_s"],
                               "model_parameters": meta["summary"].get("model_parameters"),
                               "training_parameters": meta["summary"].get("training_parameters")})
-    if greedy:
-        for name, formation in (("greedy", False), ("greedy-formation", True)):
-            groups[name] = {"runs": [{"seed": s, "final": fly_test(
-                env, lambda obs, e, f=formation: e.greedy_action(f), seed=s)} for s in range(greedy_runs)]}
-    if static:
-        groups["static"] = {"runs": [{"seed": 0, "final": fly_test(env, lambda obs, e: 0, seed=0)}]}
+    baselines = (["greedy", "greedy-formation"] if greedy else []) + (["static"] if static else [])
+    for name in baselines:
+        seeds = range(1 if name == "static" else greedy_runs)  # static is deterministic but for shadowing
+        groups[name] = {"runs": [{"seed": s, "final": fly_test(env, baseline_pilot(name), seed=s)} for s in seeds]}
     return _aggregate(groups, outage_db, env)
 
 
@@ -137,7 +136,7 @@ def _aggregate(groups: dict[str, dict], outage_db: float, env: CoverageEnv) -> d
         if greedy is not None:
             row["median_gain_over_greedy_db"] = row["median_sinr_db"] - greedy["median_sinr_db"]
     return {"table": table, "series": series, "sinr_grid_db": SINR_GRID.tolist(), "outage_sinr_db": outage_db,
-            "test_trace_seed": TEST_TRACE_SEED, "environment": {k: v for k, v in vars(env.cfg).items()}}
+            "test_trace_seed": TEST_TRACE_SEED, "environment": asdict(env.cfg)}
 
 
 def _save(plt: object, fig: object, out: Path, name: str) -> str:

@@ -129,9 +129,7 @@ def record(
 
 def _record_coverage(output: Path, pilot: str, episodes: int, seed: int | None, test_trace: bool,
                      overwrite: bool) -> None:
-    import numpy as np
-
-    from mghdata.coverage_log import record_coverage
+    from mghdata.coverage_log import BASELINE_PILOTS, baseline_pilot, record_coverage
     from mghdata.envs.coverage import CoverageEnv
     from mghdata.outputs import check_output, remove_path
     from train.discrete import TEST_TRACE_SEED, DiscretePolicy
@@ -143,12 +141,10 @@ def _record_coverage(output: Path, pilot: str, episodes: int, seed: int | None, 
             raise BadArgumentError(f"{pilot}: trained on {policy.meta.get('env')}, not the coverage env")
         settings = {"n_uavs": policy.meta["uavs"], **policy.meta.get("env_options", {})}
         act = lambda obs, env: policy(obs)  # noqa: E731
-    elif pilot in ("greedy", "static", "random"):
-        rng = np.random.default_rng(seed)
-        act = {"greedy": lambda obs, env: env.greedy_action(), "static": lambda obs, env: 0,
-               "random": lambda obs, env: int(rng.integers(env.action_space.n))}[pilot]
+    elif pilot in BASELINE_PILOTS:
+        act = baseline_pilot(pilot, seed)
     else:
-        raise BadArgumentError(f"--pilot {pilot!r}: coverage pilots are policy:RUN, greedy, random or static")
+        raise BadArgumentError(f"--pilot {pilot!r}: coverage pilots are policy:RUN, {', '.join(BASELINE_PILOTS)}")
     env = CoverageEnv(fixed_trace_seed=TEST_TRACE_SEED if test_trace else None, **settings)
     remove_path(check_output(output, overwrite))
     rec = record_coverage(env, act, output, episodes, seed=seed, pilot_name=pilot)

@@ -29,6 +29,21 @@ CoveragePilot = Callable[[np.ndarray, CoverageEnv], int]
 """Maps an observation (and the env, for baselines that plan on it) to a joint action."""
 
 
+BASELINE_PILOTS = ("greedy", "greedy-formation", "static", "random")
+
+
+def baseline_pilot(name: str, seed: int | None = None) -> CoveragePilot:
+    """The coverage baselines as pilots: greedy (joint or one-direction), static (stay) or random."""
+    rng = np.random.default_rng(seed)
+    pilots: dict[str, CoveragePilot] = {
+        "greedy": lambda obs, env: env.greedy_action(),
+        "greedy-formation": lambda obs, env: env.greedy_action(formation=True),
+        "static": lambda obs, env: 0,
+        "random": lambda obs, env: int(rng.integers(env.action_space.n)),
+    }
+    return pilots[name]
+
+
 @dataclass
 class CoverageRecording:
     path: Path
