@@ -69,8 +69,9 @@ def record(
     output: Output,
     source: Annotated[Source, typer.Option(help="What flies: sim (the QuadRoom quadcopter) or coverage (UAV "
                                                 "base stations).")] = Source.sim,
-    pilot: Annotated[str, typer.Option(help="sim: expert (scripted, human-like), random or keyboard; coverage: "
-                                            "policy:RUN, greedy, random or static.")] = "expert",
+    pilot: Annotated[str, typer.Option(help="sim: expert (scripted, human-like), random, keyboard or policy:RUN "
+                                            "(a `train ddpg` run); coverage: policy:RUN, greedy, random or "
+                                            "static.")] = "expert",
     samples: Annotated[int | None, typer.Option(help="Stop after this many control steps (finishing the "
                                                      "episode).")] = None,
     episodes: Annotated[int | None, typer.Option(help="Stop after this many episodes.")] = None,
@@ -92,6 +93,8 @@ def record(
     Examples:
 
     `mghdata record --source sim --pilot expert --samples 10000 --seed 1 -o flights/room.mcap`
+
+    `mghdata record --source sim --pilot policy:runs/mgh-10k --episodes 20 -o flights/mgh-eval.mcap`
 
     `mghdata record --source coverage --pilot policy:runs/adqn-cov --episodes 3 -o flights/cov.mcap`
     """
@@ -116,9 +119,15 @@ def record(
                            realtime=pilot == "keyboard")  # a person flies at the speed of the clock
     except ValueError as exc:
         raise BadArgumentError(str(exc)) from None
+    if pilot.startswith("policy:"):
+        from train.goal_policy import GoalPolicy, PolicyPilot
+
+        flyer = PolicyPilot(GoalPolicy.load(pilot.removeprefix("policy:")))
+    else:
+        flyer = make_pilot(pilot)
     remove_path(check_output(output, overwrite))
     vehicle = SimQuad(config)
-    summary = run_record(vehicle, make_pilot(pilot), output, budget, seed=seed, source=source.value)
+    summary = run_record(vehicle, flyer, output, budget, seed=seed, source=source.value)
     line = (f"{summary.episodes} episodes, {summary.samples} samples, success rate {summary.success_rate:.0%} "
             f"-> {summary.path}")
     if summary.interrupted:
@@ -373,6 +382,48 @@ def train_gan(
     typer.echo(f"{run}: homography error {error}, PSNR {figures['psnr']:.1f} dB (held-out episodes)")
 
 
+@train_app.command("ddpg")
+def train_ddpg(
+    dataset: Annotated[Path, typer.Option(help="LeRobot dataset of expert QuadRoom flights (the buffer's start).")],
+    output: Output,
+    variant: Annotated[str | None, typer.Option(help="mgh (HER + world model; default), ddpg, ddpg-her or "
+                                                     "ddpg-gan.")] = None,
+    world_model: Annotated[Path | None, typer.Option(help="A `train gan` run (ddpg-gan and mgh).")] = None,
+    real_samples: Annotated[int | None, typer.Option(help="Budget of real samples flown while training "
+                                                          "[default: 10000].")] = None,
+    offline: Annotated[bool | None, typer.Option("--offline/--online", help="Learn from the dataset (and the "
+                                                                            "model) without flying.")] = None,
+    horizon: Annotated[int | None, typer.Option(help="Steps of each imagined rollout [default: 3].")] = None,
+    eval_every: Annotated[int | None, typer.Option(help="Real samples between evaluations [default: 1000].")] = None,
+    eval_episodes: Annotated[int | None, typer.Option(help="Held-out episodes per evaluation "
+                                                           "[default: 20].")] = None,
+    seed: Annotated[int | None, typer.Option(help="Seed [default: 0].")] = None,
+    config: Annotated[Path | None, typer.Option(help="YAML file of MghConfig fields; flags override it.")] = None,
+    overwrite: Overwrite = False,
+) -> None:
+    """Model-based DDPG with HER and GAN transitions (the paper's Algorithm 2), or a baseline variant.
+
+    Examples:
+
+    `mghdata train ddpg --variant mgh --dataset datasets/room-10k --world-model runs/gan-10k -o runs/mgh-10k`
+
+    `mghdata train ddpg --variant ddpg-her --dataset datasets/room-10k -o runs/her-10k`
+    """
+    from train.mgh import MghConfig, train
+
+    flags = {"variant": variant, "world_model": str(world_model) if world_model else None,
+             "real_samples": real_samples, "offline": offline, "horizon": horizon, "eval_every": eval_every,
+             "eval_episodes": eval_episodes, "seed": seed}
+    cfg = _build_config(MghConfig, config, flags, dataset=str(dataset), output=str(output))
+    run = train(cfg, overwrite=overwrite)
+    summary = json.loads((run / "summary.json").read_text())
+    final, conv = summary["final"], summary["convergence"]
+    reached = conv["samples_to_convergence"]
+    typer.echo(f"{run}: {summary['real_samples']} real samples, final success {final['success_rate']:.0%} on "
+               f"{final['episodes']} held-out episodes; converged at "
+               f"{'never' if reached is None else f'{reached} real samples'} (threshold {conv['threshold']:.0%})")
+
+
 _DISCRETE_HELP = {
     "a2c": ("Synchronous advantage actor-critic: one coordinator steps --workers envs and makes one update "
             "from all of them.", "mghdata train a2c --env coverage --uavs 4 -o runs/a2c-cov"),
@@ -434,6 +485,61 @@ def _discrete_command(algo: str):
 
 for _algo in _DISCRETE_HELP:
     train_app.command(_algo)(_discrete_command(_algo))
+
+
+@eval_app.command("policy")
+def eval_policy_command(
+    run: Annotated[Path, typer.Argument(help="A `train ddpg` run folder or policy .safetensors file.")],
+    episodes: Annotated[int, typer.Option(help="Held-out QuadRoom episodes to fly.")] = 50,
+    env: Annotated[str, typer.Option(help="Evaluation env (QuadRoom, the only goal task so far).")] = "QuadRoom",
+    output: Annotated[Path | None, typer.Option("-o", "--output", help="Folder for metrics.json.")] = None,
+) -> None:
+    """Fly a trained policy on held-out QuadRoom seeds: success, collision and time to target.
+
+    Example: `mghdata eval policy runs/mgh-10k --episodes 50`
+    """
+    from eval.policy import eval_policy
+
+    if env.lower() not in ("quadroom", "mghdata/quadroom-v0"):
+        raise BadArgumentError(f"--env {env!r}: policies of `train ddpg` fly QuadRoom")
+    if episodes < 1:
+        raise BadArgumentError("--episodes must be at least 1")
+    r = eval_policy(run, episodes, output)
+    time_s = "n/a" if r["time_to_target_s"] is None else f"{r['time_to_target_s']:.1f} s"
+    typer.echo(f"{run}: success {r['success_rate']:.0%}, collision {r['collision_rate']:.0%}, timeout "
+               f"{r['timeout_rate']:.0%}, mean time to target {time_s} ({r['episodes']} episodes)")
+
+
+@eval_app.command("study")
+def eval_study(
+    dataset: Annotated[Path, typer.Option(help="The full expert dataset (subsets are drawn from it).")],
+    output: Output,
+    rq1: Annotated[bool, typer.Option("--rq1", help="MGH with 2K, 5K, 8K and 10K expert samples.")] = False,
+    rq2: Annotated[bool, typer.Option("--rq2", help="ddpg, ddpg-her, ddpg-gan and mgh at 10K.")] = False,
+    seeds: Annotated[int, typer.Option(help="Seeds per setting.")] = 3,
+    real_samples: Annotated[int, typer.Option(help="Real samples each run flies.")] = 10_000,
+    work: Annotated[Path | None, typer.Option(help="Folder with data-N / gan-N (e.g. an `eval homography "
+                                                   "--study` work folder) to reuse [default: OUTPUT/work].")] = None,
+    jobs: Annotated[int, typer.Option(help="Runs at once (one process each).")] = 2,
+) -> None:
+    """The paper's RQ1 (Figure 3) and RQ2 (Figure 4): success vs real samples, mean ± std over seeds.
+
+    Finished runs in OUTPUT/runs are reused, so an interrupted study resumes.
+
+    Example: `mghdata eval study --dataset datasets/room --rq1 --rq2 --seeds 3 -o reports/mgh-study`
+    """
+    from eval.mgh_study import study
+
+    if seeds < 1 or jobs < 1:
+        raise BadArgumentError("--seeds and --jobs must be at least 1")
+    output.mkdir(parents=True, exist_ok=True)
+    metrics = study(dataset, output, rq1, rq2, seeds, work=work, real_samples=real_samples, jobs=jobs)
+    for key in ("rq1", "rq2"):
+        for g in metrics.get(key, []):
+            typer.echo(f"{key} {g['label']:>10}: final success {g['final_success']:.0%} ± "
+                       f"{g['final_success_std']:.0%}, converged {g['converged_runs']}, "
+                       f"samples to convergence {g['samples_to_convergence']}")
+    typer.echo(f"report: {output / 'report.html'}")
 
 
 @eval_app.command("coverage")

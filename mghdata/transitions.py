@@ -59,6 +59,23 @@ class Transitions:
     def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
         return self.batch(rng.integers(0, len(self), batch_size))
 
+    def with_episode(self, images: np.ndarray, states: np.ndarray, actions: np.ndarray, achieved_goals: np.ndarray,
+                     desired_goals: np.ndarray, rewards: np.ndarray, dones: np.ndarray) -> Transitions:
+        """These transitions plus one more episode of F frames (a flight collected while training)."""
+        n, offset = len(images), len(self.images)
+        episode = int(self.episode_index.max()) + 1 if len(self.episode_index) else 0
+        actions = np.asarray(actions, np.float32)
+        if actions.shape[1] < self.actions.shape[1]:  # a 3-axis policy logged into 4-axis (yaw) data
+            actions = np.pad(actions, ((0, 0), (0, self.actions.shape[1] - actions.shape[1])))
+        cat = np.concatenate
+        return Transitions(
+            cat([self.images, images]), cat([self.states, np.asarray(states, np.float32)]),
+            cat([self.actions, actions]), cat([self.achieved_goals, achieved_goals]),
+            cat([self.desired_goals, desired_goals]), cat([self.frame_rewards, np.asarray(rewards, np.float32)]),
+            cat([self.frame_dones, np.asarray(dones, bool)]),
+            cat([self.episode_index, np.full(n, episode, np.int64)]),
+            cat([self.index, offset + np.arange(n - 1)]), cat([self.next_index, offset + np.arange(1, n)]))
+
 
 def load_transitions(root: str | Path, episodes: list[int] | None = None) -> Transitions:
     """Load a QuadRoom-style LeRobot dataset into memory as transitions."""

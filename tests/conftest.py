@@ -46,3 +46,13 @@ def quad_dataset(sim_log: Path, tmp_path_factory: pytest.TempPathFactory) -> Pat
     out = tmp_path_factory.mktemp("datasets") / "room"
     mcap_to_lerobot(sim_log, out, image_size=32, progress=False)
     return out
+
+
+@pytest.fixture(scope="session")
+def gan_run(quad_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A small world model of ``quad_dataset`` (12 epochs)."""
+    from train.gan import GanConfig, train
+
+    out = tmp_path_factory.mktemp("runs") / "gan"
+    return train(GanConfig(dataset=str(quad_dataset), output=str(out), epochs=12, batch_size=16, width=16,
+                           eval_pairs=32, seed=0), progress=False)

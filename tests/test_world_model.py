@@ -83,13 +83,6 @@ def test_matches_an_independent_opencv_computation() -> None:
     assert score.error == pytest.approx(expected, abs=0.05)  # RANSAC is randomised: close, not equal
 
 
-@pytest.fixture(scope="module")
-def gan_run(quad_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("runs") / "gan"
-    return train(GanConfig(dataset=str(quad_dataset), output=str(out), epochs=12, batch_size=16, width=16,
-                           eval_pairs=32, seed=0), progress=False)
-
-
 def test_training_lowers_reconstruction_and_keeps_the_discriminator_informative(gan_run: Path) -> None:
     rows = [json.loads(line) for line in (gan_run / "metrics.jsonl").read_text().splitlines()]
     assert len(rows) == 12

@@ -5,8 +5,8 @@ target networks with soft updates (``tau``), Gaussian exploration noise and the
 HER paper's L2 penalty on the actor's pre-noise actions. Observations here are
 flat vectors; the image encoder of the QuadRoom stage plugs in front of both.
 The buffer stores whole episodes so HER (``train.her``) can relabel goals from
-the same trajectory, real or generated. Episodes are treated as time-limited
-(``done`` is 0): the QuadRoom stage adds its terminations (success, collision).
+the same trajectory, real or generated, and knows which transitions end an
+episode (success, where the task stops there, and collisions).
 """
 
 from __future__ import annotations
@@ -37,6 +37,8 @@ class DDPGConfig:
     """Chance of a uniformly random action while collecting (HER paper: 0.3)."""
     action_l2: float = 1.0
     """Penalty on the actor's squared actions (HER paper)."""
+    bc_weight: float = 0.0
+    """Behaviour-cloning term on demonstration rows, Q-filtered (Nair et al. 2018); 0 is plain DDPG."""
 
 
 class DDPG:
@@ -64,14 +66,17 @@ class DDPG:
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, goal: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
-        """The policy's action; with ``rng``, explored (Gaussian noise or, sometimes, uniform)."""
-        a = self.policy(torch.as_tensor(obs, dtype=torch.float32)[None],
-                        torch.as_tensor(goal, dtype=torch.float32)[None])[0].numpy()
-        if rng is None:
-            return a
-        if rng.random() < self.cfg.random_action_prob:
-            return rng.uniform(-1, 1, self.action_dim).astype(np.float32)
-        return np.clip(a + rng.normal(0, self.cfg.exploration_noise, self.action_dim), -1, 1).astype(np.float32)
+        """The policy's action for one observation or a batch; with ``rng``, explored (Gaussian noise or,
+        sometimes, a uniformly random action)."""
+        single = np.ndim(obs) == 1
+        a = self.policy(torch.as_tensor(np.atleast_2d(obs), dtype=torch.float32),
+                        torch.as_tensor(np.atleast_2d(goal), dtype=torch.float32)).numpy()
+        if rng is not None:
+            noisy = np.clip(a + rng.normal(0, self.cfg.exploration_noise, a.shape), -1, 1)
+            uniform = rng.uniform(-1, 1, a.shape)
+            a = np.where(rng.random((len(a), 1)) < self.cfg.random_action_prob, uniform, noisy)
+        a = a.astype(np.float32)
+        return a[0] if single else a
 
     def update(self, batch: dict[str, np.ndarray]) -> dict[str, float]:
         """One critic and one actor step on ``batch`` (obs, goal, action, reward, next_obs, done), then soft targets."""
@@ -84,7 +89,14 @@ class DDPG:
         critic_loss.backward()
         self.critic_opt.step()
         pre = self.policy(t["obs"], t["goal"])
-        actor_loss = -self.q(t["obs"], t["goal"], pre).mean() + self.cfg.action_l2 * pre.pow(2).mean()
+        q_pi = self.q(t["obs"], t["goal"], pre)
+        actor_loss = -q_pi.mean() + self.cfg.action_l2 * pre.pow(2).mean()
+        if self.cfg.bc_weight and "demo" in t:
+            # Clone a demonstrated action only where the critic rates it above the actor's own.
+            with torch.no_grad():
+                better = t["demo"] * (self.q(t["obs"], t["goal"], t["action"]) > q_pi).float()
+            bc = (better * (pre - t["action"]).pow(2).sum(-1)).sum() / better.sum().clamp(min=1.0)
+            actor_loss = actor_loss + self.cfg.bc_weight * bc
         self.actor_opt.zero_grad()
         actor_loss.backward()
         self.actor_opt.step()
@@ -96,18 +108,37 @@ class DDPG:
 
 
 class EpisodeBuffer:
-    """Transitions stored episode by episode, sampled with or without HER relabelling."""
+    """Transitions stored episode by episode, sampled with or without HER relabelling.
 
-    def __init__(self) -> None:
+    ``success_ends_episode``: a transition that reaches its (possibly relabelled)
+    goal is terminal, as in tasks whose episode stops at success (QuadRoom);
+    otherwise episodes only end by time. A transition marked ``terminal`` when
+    added (a collision) is terminal whatever its goal.
+    """
+
+    def __init__(self, success_ends_episode: bool = False) -> None:
+        self.success_ends_episode = success_ends_episode
         self._parts: dict[str, list[np.ndarray]] = {k: [] for k in
                                                     ("obs", "next_obs", "action", "next_achieved", "desired",
-                                                     "episode")}
+                                                     "episode", "terminal", "demo")}
         self._arrays: dict[str, np.ndarray] | None = None
         self.episodes = 0
+        self.generated = 0
+        """Transitions that came from a world model rather than the real system."""
+        self.relabelled = 0
+        """Sampled transitions that HER gave a hindsight goal."""
 
-    def add_episode(self, obs: np.ndarray, achieved: np.ndarray, desired: np.ndarray, actions: np.ndarray) -> None:
-        """One episode: ``obs``/``achieved`` have T+1 rows (the last is the final observation), ``actions`` T."""
+    def add_episode(self, obs: np.ndarray, achieved: np.ndarray, desired: np.ndarray, actions: np.ndarray,
+                    generated: bool = False, terminal: np.ndarray | None = None, demo: bool = False) -> None:
+        """One episode: ``obs``/``achieved`` have T+1 rows (the last is the final observation), ``actions`` T.
+
+        ``demo`` marks demonstrations (the expert dataset) for ``bc_weight``.
+        """
         steps = len(actions)
+        self._parts["terminal"].append(np.zeros(steps, np.float32) if terminal is None
+                                       else np.asarray(terminal, np.float32))
+        self._parts["demo"].append(np.full(steps, float(demo), np.float32))
+        self.generated += steps if generated else 0
         self._parts["obs"].append(np.asarray(obs[:-1], np.float32))
         self._parts["next_obs"].append(np.asarray(obs[1:], np.float32))
         self._parts["action"].append(np.asarray(actions, np.float32))
@@ -129,5 +160,10 @@ class EpisodeBuffer:
         rows = rng.integers(0, len(a["action"]), batch_size)
         labels = relabel(rows, a["start"], a["end"], a["next_achieved"], a["desired"], her or HerConfig(k=0), rng,
                          compute_reward)
+        self.relabelled += int(labels["relabelled"].sum())
+        done = a["terminal"][rows]
+        if self.success_ends_episode:
+            done = np.maximum(done, labels["reward"] > 0)
         return {"obs": a["obs"][rows], "next_obs": a["next_obs"][rows], "action": a["action"][rows],
-                "goal": labels["goal"], "reward": labels["reward"], "done": np.zeros(batch_size, np.float32)}
+                "goal": labels["goal"], "reward": labels["reward"], "done": done.astype(np.float32),
+                "demo": a["demo"][rows]}

@@ -162,7 +162,7 @@ def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progres
             order = rng.permutation(train_rows)
             for i in range(steps_per_epoch):
                 b = batches(order[i * cfg.batch_size:(i + 1) * cfg.batch_size])
-                losses = _update(cfg, G, D, opt_g, opt_d, b)
+                losses = gan_update(cfg, G, D, opt_g, opt_d, b)
                 for k, v in losses.items():
                     sums[k] = sums.get(k, 0.0) + v
                 step += 1
@@ -201,7 +201,7 @@ def multiscale_mse(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return loss / 3
 
 
-def _update(cfg: GanConfig, G: Generator, D: Discriminator, opt_g: torch.optim.Optimizer,
+def gan_update(cfg: GanConfig, G: Generator, D: Discriminator, opt_g: torch.optim.Optimizer,
             opt_d: torch.optim.Optimizer, b: dict[str, torch.Tensor]) -> dict[str, float]:
     """One optimisation step of the chosen objective; returns the losses."""
     fake_image, fake_state = G(b["image"], b["state"], b["action"])
@@ -236,3 +236,39 @@ def _validation(G: Generator, batches: _Batches, rows: np.ndarray, limit: int = 
     mse = F.mse_loss(image, b["next_image"]).item()
     return {"val_recon": mse, "val_state": F.mse_loss(state, b["next_state"]).item(),
             "val_psnr": float(10 * np.log10(4.0 / max(mse, 1e-8)))}
+
+
+class OnlineGan:
+    """Go on training a world-model run's generator and discriminator on new real data (MGH, Algorithm 2
+    lines 18-22), with the objective, optimiser state and settings the run was trained with."""
+
+    def __init__(self, run: str | Path, model: WorldModel) -> None:
+        run = Path(run)
+        trainer = run / "checkpoints" / "trainer.pt"
+        if not trainer.exists():
+            raise BadInputError("has no checkpoints/trainer.pt, so its GAN cannot be updated online "
+                                "(pass a `train gan` run folder, or --gan-updates 0)", run)
+        try:
+            saved = yaml.safe_load((run / "config.yaml").read_text())
+            known = {k: saved[k] for k in GanConfig.__dataclass_fields__ if k in saved}
+            self.cfg = GanConfig(**known)
+            state = torch.load(trainer, weights_only=True, map_location=model.device)
+            self.model = model
+            self.D = Discriminator(model.arch).to(model.device)
+            self.D.load_state_dict(state["discriminator"])
+            self.opt_g = torch.optim.Adam(model.generator.parameters(), lr=self.cfg.lr, betas=(0.5, 0.999))
+            self.opt_d = torch.optim.Adam(self.D.parameters(), lr=self.cfg.lr, betas=(0.5, 0.999))
+            self.opt_g.load_state_dict(state["opt_g"])
+            self.opt_d.load_state_dict(state["opt_d"])
+        except (OSError, KeyError, TypeError, ValueError, RuntimeError, yaml.YAMLError) as exc:
+            raise BadInputError(f"cannot resume its GAN training ({str(exc).splitlines()[0][:160]})", run) from None
+
+    def update(self, data: Transitions, rows: np.ndarray) -> dict[str, float]:
+        """One step on the transitions ``rows`` of ``data``; the generator is back in eval mode after."""
+        G = self.model.generator
+        G.train()
+        self.D.train()
+        losses = gan_update(self.cfg, G, self.D, self.opt_g, self.opt_d,
+                            _Batches(data, self.model.normaliser, self.model.device)(rows))
+        G.eval()
+        return losses

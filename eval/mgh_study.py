@@ -1,0 +1,162 @@
+"""``mghdata eval study``: the paper's RQ1 (Figure 3) and RQ2 (Figure 4) with our numbers.
+
+RQ1: MGH trained with 2K, 5K, 8K and 10K expert samples (each with a world
+model fitted on the same subset). RQ2: DDPG, DDPG-HER, DDPG-GAN and MGH on the
+10K set. Every run flies the same budget of real samples and is evaluated on
+the same held-out seeds; curves are success rate vs real samples, mean ± std
+over seeds. Subsets and world models come from a homography study's work
+folder (``eval homography --study``: ``data-N`` and ``gan-N``) when given, else
+they are made here the same way. Finished runs are reused, so an interrupted
+study resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from eval.report import html_page, html_table, pyplot
+from mghdata.errors import BadArgumentError
+
+RQ1_SIZES = (2000, 5000, 8000, 10000)
+RQ2_VARIANTS = ("ddpg", "ddpg-her", "ddpg-gan", "mgh")
+
+
+def plan(rq1: bool, rq2: bool, sizes: tuple[int, ...], seeds: int) -> list[tuple[str, int, int]]:
+    """(variant, dataset size, seed) of every run, without repeats (MGH at the largest size serves both)."""
+    if not (rq1 or rq2):
+        raise BadArgumentError("choose --rq1, --rq2 or both")
+    runs = [(v, max(sizes), s) for s in range(seeds) for v in RQ2_VARIANTS] if rq2 else []
+    runs += [("mgh", size, s) for s in range(seeds) for size in sizes] if rq1 else []
+    return list(dict.fromkeys(runs))
+
+
+def _prepare(dataset: Path, work: Path, sizes: set[int], gan_epochs: int, seed: int) -> None:
+    """``work/data-N`` and ``work/gan-N`` for each size, made only where missing."""
+    from dataset_tools.split import split
+    from dataset_tools.subsample import subsample
+    from train.gan import GanConfig, train
+
+    source = work / "split" / "train"
+    for size in sorted(sizes):
+        subset, gan = work / f"data-{size}", work / f"gan-{size}"
+        if not (subset / "meta").exists():
+            if not (source / "meta").exists():
+                split(dataset, work / "split", val_fraction=0.15, seed=seed)
+            subsample(source, subset, samples=size, seed=seed)
+        if not (gan / "checkpoints" / "trainer.pt").exists():
+            train(GanConfig(dataset=str(subset), output=str(gan), epochs=gan_epochs, seed=seed), overwrite=True)
+
+
+def _one_run(cfg) -> str:
+    from train.mgh import train
+
+    if not (Path(cfg.output) / "summary.json").exists():
+        train(cfg, overwrite=True, progress=False)
+    return cfg.output
+
+
+def study(dataset: str | Path, out: str | Path, rq1: bool = True, rq2: bool = True, seeds: int = 3,
+          sizes: tuple[int, ...] = RQ1_SIZES, work: str | Path | None = None, real_samples: int = 10_000,
+          gan_epochs: int = 4, jobs: int = 2, overrides: dict | None = None) -> dict:
+    """Run (or reuse) every run of the plan into ``out/runs``, then write the report into ``out``."""
+    from train.mgh import MghConfig
+
+    out = Path(out)
+    work = Path(work) if work is not None else out / "work"
+    runs = plan(rq1, rq2, tuple(sizes), seeds)
+    _prepare(Path(dataset), work, {size for _, size, _ in runs}, gan_epochs, seed=0)
+    threads = max(1, 2 // max(1, jobs))
+    configs = [replace(MghConfig(dataset=str(work / f"data-{size}"), output=str(out / "runs" / f"{v}-{size}-seed{s}"),
+                                 variant=v, world_model=str(work / f"gan-{size}"), real_samples=real_samples,
+                                 seed=s, threads=threads), **(overrides or {})) for v, size, s in runs]
+    if jobs > 1:
+        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            list(pool.map(_one_run, configs))
+    else:
+        for cfg in configs:
+            _one_run(cfg)
+    metrics = summarise(out / "runs", rq1, rq2, tuple(sizes))
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    write_report(metrics, out)
+    return metrics
+
+
+def _curves(run: Path) -> tuple[np.ndarray, np.ndarray]:
+    rows = [json.loads(line) for line in (run / "evals.jsonl").read_text().splitlines()]
+    return np.array([r["real_samples"] for r in rows]), np.array([r["success_rate"] for r in rows])
+
+
+def _group(runs: list[Path], label: str) -> dict:
+    """Mean ± std curve over seeds (on the union grid of evaluation points) and the table row."""
+    summaries = [json.loads((r / "summary.json").read_text()) for r in runs]
+    curves = [_curves(r) for r in runs]
+    grid = np.unique(np.concatenate([c[0] for c in curves]))
+    values = np.stack([np.interp(grid, x, y) for x, y in curves])
+    converged = [s["convergence"]["samples_to_convergence"] for s in summaries]
+    done = [c for c in converged if c is not None]
+    final = [s["final"]["success_rate"] for s in summaries]
+    return {"label": label, "seeds": len(runs), "real_samples": grid.tolist(), "mean": values.mean(0).tolist(),
+            "std": values.std(0).tolist(), "final_success": float(np.mean(final)),
+            "final_success_std": float(np.std(final)), "converged_runs": f"{len(done)}/{len(runs)}",
+            "samples_to_convergence": float(np.mean(done)) if len(done) == len(runs) else None,
+            "samples_to_convergence_each": converged,
+            "wall_time_s": float(np.mean([s["wall_time_s"] for s in summaries]))}
+
+
+def summarise(runs_dir: Path, rq1: bool, rq2: bool, sizes: tuple[int, ...]) -> dict:
+    def runs_of(name: str) -> list[Path]:
+        return sorted(p for p in runs_dir.glob(f"{name}-seed*") if (p / "summary.json").exists())
+
+    metrics: dict = {}
+    if rq1:
+        metrics["rq1"] = [_group(runs_of(f"mgh-{n}"), f"MGH {n // 1000}K") for n in sizes if runs_of(f"mgh-{n}")]
+    if rq2:
+        metrics["rq2"] = [_group(runs_of(f"{v}-{max(sizes)}"), v) for v in RQ2_VARIANTS
+                          if runs_of(f"{v}-{max(sizes)}")]
+        by = {g["label"]: g for g in metrics["rq2"]}
+        mgh, her = by.get("mgh", {}).get("samples_to_convergence"), by.get("ddpg-her", {}).get("samples_to_convergence")
+        metrics["mgh_vs_ddpg_her"] = {
+            "mgh": mgh, "ddpg_her": her,
+            "fewer_samples_pct": round(100 * (1 - mgh / her), 2) if mgh is not None and her else None,
+            "paper": "MGH ≈2K, DDPG-HER ≈6.8K real samples: 70.59 % faster"}
+    return metrics
+
+
+def write_report(metrics: dict, out: Path) -> Path:
+    plt = pyplot()
+    images, tables = [], []
+    keys = ["label", "seeds", "final_success", "final_success_std", "converged_runs", "samples_to_convergence",
+            "wall_time_s"]
+    for key, title in (("rq1", "RQ1 (Figure 3): MGH by expert-data size"),
+                       ("rq2", "RQ2 (Figure 4): variants with 10K expert samples")):
+        if not metrics.get(key):
+            continue
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for g in metrics[key]:
+            x, m, s = np.array(g["real_samples"]), np.array(g["mean"]), np.array(g["std"])
+            line, = ax.plot(x, m, label=g["label"])
+            ax.fill_between(x, m - s, m + s, color=line.get_color(), alpha=0.15)
+        ax.axhline(0.9, color="grey", ls=":", lw=1)
+        ax.set(xlabel="real samples flown", ylabel="success rate (held-out seeds)", title=title, ylim=(-0.02, 1.02))
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(out / f"{key}.png", dpi=110)
+        plt.close(fig)
+        images.append(f"{key}.png")
+        tables.append(f"<h2>{title}</h2>" + html_table(metrics[key], keys))
+    ratio = metrics.get("mgh_vs_ddpg_her")
+    intro = ("<p>Success rate of the deterministic policy on held-out QuadRoom seeds vs real samples flown during "
+             "training (the expert dataset is in the buffer from the start and not counted). Converged: the first "
+             "evaluation at ≥ 90 % after which none falls below 80 %.</p>")
+    if ratio:
+        intro += (f"<p>Samples to convergence: MGH {ratio['mgh']}, DDPG-HER {ratio['ddpg_her']}; "
+                  f"MGH needs {ratio['fewer_samples_pct']} % fewer ({ratio['paper']}).</p>")
+    (out / "report.html").write_text(html_page("MGH study: RQ1 and RQ2", intro + "".join(tables), images, metrics))
+    return out / "report.html"
