@@ -235,15 +235,18 @@ def demo(
     samples: Annotated[int, typer.Option(help="Samples to record.")] = 2000,
     seed: Annotated[int, typer.Option(help="Seed of the flights.")] = 1,
     gan_epochs: Annotated[int, typer.Option(help="Epochs of world-model training.")] = 5,
+    real_samples: Annotated[int, typer.Option(help="Real samples MGH flies while training.")] = 1000,
     overwrite: Overwrite = False,
 ) -> None:
-    """The main job end to end on the simulator: record, convert, summarise, train the world model, score it.
+    """The main job end to end on the simulator: record, convert, summarise, train the world model, score it,
+    train MGH on the data and the model, fly the policy.
 
     Example: `mghdata demo -o demo --samples 2000`
     """
     from mghdata.demo import run_demo
 
-    for line in run_demo(output, samples=samples, seed=seed, overwrite=overwrite, gan_epochs=gan_epochs):
+    for line in run_demo(output, samples=samples, seed=seed, overwrite=overwrite, gan_epochs=gan_epochs,
+                         real_samples=real_samples):
         typer.echo(line)
 
 

@@ -121,9 +121,10 @@ def test_user_error_in_a_real_process_has_no_traceback(tmp_path: Path) -> None:
 
 
 def test_demo_runs_end_to_end(capsys: pytest.CaptureFixture, tmp_path: Path) -> None:
-    code, out, _ = run(capsys, "demo", "-o", str(tmp_path / "demo"), "--samples", "150", "--gan-epochs", "1")
+    code, out, _ = run(capsys, "demo", "-o", str(tmp_path / "demo"), "--samples", "150", "--gan-epochs", "1",
+                       "--real-samples", "30")
     assert code == 0, out
-    assert "homography error" in out and "done:" in out
+    assert "homography error" in out and "success" in out and "done:" in out
     for name in ("flights/room.mcap", "datasets/room/meta/info.json", "runs/gan/checkpoints/generator.safetensors",
-                 "reports/gan/report.html"):
+                 "reports/gan/report.html", "runs/mgh/checkpoints/policy.safetensors", "reports/mgh/metrics.json"):
         assert (tmp_path / "demo" / name).exists(), name

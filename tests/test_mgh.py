@@ -146,3 +146,24 @@ def test_cli_trains_evaluates_and_flies_the_policy(capsys: pytest.CaptureFixture
                          "--real-samples", "20", "--config", str(config), "-o", str(tmp_path / "cli-run"))
     assert code == 0, err
     assert "20 real samples" in out
+
+
+def test_ctrl_c_keeps_the_policy_and_the_summary(quad_dataset: Path, tmp_path: Path) -> None:
+    import os
+    import signal
+    import threading
+    import time
+
+    out = tmp_path / "stopped"
+
+    def interrupt_once_flying() -> None:
+        while not (out / "metrics.jsonl").exists() or not (out / "metrics.jsonl").read_text():
+            time.sleep(0.05)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    threading.Thread(target=interrupt_once_flying, daemon=True).start()
+    with pytest.raises(KeyboardInterrupt):
+        train(tiny(quad_dataset, out, "ddpg-her", real_samples=100_000, eval_every=100_000), progress=False)
+    s = summary(out)
+    assert s["interrupted"] and 0 < s["real_samples"] < 100_000
+    GoalPolicy.load(out)  # the last policy is saved and loads
