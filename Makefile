@@ -34,8 +34,10 @@ test-slow: install
 	$(BIN)/python -m pytest -m slow
 
 bench: install
+	$(BIN)/pip install --quiet -e '.[test,bench]'
 	$(BIN)/python bench/bench_sim.py && $(BIN)/python bench/bench_record.py && $(BIN)/python bench/bench_convert.py \
-	  && $(BIN)/python bench/bench_world_model.py && $(BIN)/python bench/bench_coverage.py --part env
+	  && $(BIN)/python bench/bench_world_model.py && $(BIN)/python bench/bench_coverage.py --part env \
+	  && $(BIN)/python bench/bench_ddpg_updates.py
 
 lint: install
 	$(BIN)/ruff check .

@@ -30,3 +30,29 @@ def test_paper_scale_dataset_and_subsets(tmp_path: Path) -> None:
         result = subsample(tmp_path / "room", out, samples=n, seed=0)
         assert n - 150 <= result["samples"] <= n  # whole episodes of at most 100 samples
         assert validate(out) == []
+
+
+@pytest.mark.slow
+def test_mgh_learns_the_flight_task_from_expert_data(tmp_path: Path) -> None:
+    """MGH on 6K expert samples and a 2-epoch world model flies held-out seeds to the target far more
+    often than the untrained policy after 3K real samples (about 12 minutes on 2 cores)."""
+    from eval.policy import fly_policy
+    from train.gan import GanConfig
+    from train.gan import train as train_gan
+    from train.goal_policy import GoalPolicy
+    from train.mgh import MghConfig
+    from train.mgh import train as train_mgh
+
+    log = tmp_path / "room.mcap"
+    record(SimQuad(SimConfig(camera_fps=5.0)), ExpertPilot(), log, RecordBudget(samples=6000), seed=1,
+           progress=False)
+    mcap_to_lerobot(log, tmp_path / "room", image_size=64, progress=False)
+    gan = train_gan(GanConfig(dataset=str(tmp_path / "room"), output=str(tmp_path / "gan"), epochs=2),
+                    progress=False)
+    run = train_mgh(MghConfig(dataset=str(tmp_path / "room"), output=str(tmp_path / "mgh"), world_model=str(gan),
+                              real_samples=3000, eval_every=1000), progress=False)
+    untrained = GoalPolicy.load(run / "checkpoints" / "policy-000000.safetensors")
+    untrained.actor.apply(lambda m: m.reset_parameters() if hasattr(m, "reset_parameters") else None)
+    before = fly_policy(untrained, 20)["success_rate"]
+    after = fly_policy(GoalPolicy.load(run), 20)["success_rate"]
+    assert after >= before + 0.3, (before, after)
