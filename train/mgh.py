@@ -94,9 +94,13 @@ class MghConfig(DDPGConfig):
     eval_episodes: int = 20
     success_threshold: float = 0.9
     """Success rate that counts as converged (see ``eval.policy.convergence``)."""
-    bc_weight: float = 1.0
+    bc_weight: float = 2.0
     """Q-filtered behaviour cloning of the expert rows (Nair et al. 2018): keeps the pre-trained actor near
     the demonstrations where the critic cannot yet tell better; 0 is the paper's plain DDPG."""
+    actor_lr: float = 1e-4
+    """DDPG's (Lillicrap et al.) actor rate: at the HER paper's 1e-3 the policy reached and then lost
+    100 % success within 6K real samples here."""
+    tau: float = 0.01
     seed: int = 0
     threads: int = 2
 
