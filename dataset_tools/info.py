@@ -45,8 +45,8 @@ def mcap_info(path: str | Path) -> dict:
             summary["success_rate"] = outcomes["success"] / episodes if episodes else 0.0
     recording = reader.recording()
     if recording:
-        summary["recording"] = {k: recording[k] for k in ("source", "vehicle", "pilot", "seed", "control_rate_hz",
-                                                          "camera_fps", "software_version") if k in recording}
+        keys = ("source", "vehicle", "scenario", "pilot", "seed", "control_rate_hz", "camera_fps", "software_version")
+        summary["recording"] = {k: recording[k] for k in keys if k in recording}
     return summary
 
 

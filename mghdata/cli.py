@@ -26,6 +26,8 @@ train_app = typer.Typer(no_args_is_help=True, help="Train stages; each writes a 
 app.add_typer(train_app, name="train")
 eval_app = typer.Typer(no_args_is_help=True, help="Evaluations; each writes report.html, metrics.json and PNGs.")
 app.add_typer(eval_app, name="eval")
+sim_app = typer.Typer(no_args_is_help=True, help="Run a simulator directly and watch it.")
+app.add_typer(sim_app, name="sim")
 
 Overwrite = Annotated[bool, typer.Option("--overwrite", help="Replace an existing output.")]
 Output = Annotated[Path, typer.Option("-o", "--output", help="Output path.")]
@@ -34,6 +36,7 @@ Output = Annotated[Path, typer.Option("-o", "--output", help="Output path.")]
 class Source(StrEnum):
     sim = "sim"
     coverage = "coverage"
+    tactical = "tactical"
 
 
 class Format(StrEnum):
@@ -66,18 +69,22 @@ def _print(summary: dict) -> None:
 
 @app.command()
 def record(
+    ctx: typer.Context,
     output: Output,
-    source: Annotated[Source, typer.Option(help="What flies: sim (the QuadRoom quadcopter) or coverage (UAV "
-                                                "base stations).")] = Source.sim,
+    source: Annotated[Source, typer.Option(help="What flies: sim (the QuadRoom quadcopter), coverage (UAV "
+                                                "base stations) or tactical (the air-combat CGF "
+                                                "simulator).")] = Source.sim,
     pilot: Annotated[str, typer.Option(help="sim: expert (scripted, human-like), random, keyboard or policy:RUN "
                                             "(a `train ddpg` run); coverage: policy:RUN, greedy, random or "
-                                            "static.")] = "expert",
+                                            "static; tactical: rules (= expert, the rule-based F-16s) or "
+                                            "random.")] = "expert",
     samples: Annotated[int | None, typer.Option(help="Stop after this many control steps (finishing the "
                                                      "episode).")] = None,
     episodes: Annotated[int | None, typer.Option(help="Stop after this many episodes.")] = None,
     duration: Annotated[float | None, typer.Option(help="Stop after this many seconds of flight.")] = None,
     seed: Annotated[int | None, typer.Option(help="Seed: the same seed flies the same flights.")] = None,
-    max_steps: Annotated[int, typer.Option(help="Episode time limit in control steps (0.2 s each).")] = 100,
+    max_steps: Annotated[int, typer.Option(help="Episode time limit in control steps (0.2 s each); tactical: "
+                                                "1 s steps, default the scenario's (250).")] = 100,
     camera_size: Annotated[str, typer.Option(help="Simulated camera resolution WxH (the Tello's is "
                                                   "960x720).")] = "320x240",
     camera_fps: Annotated[float, typer.Option(help="Simulated camera rate; a multiple of the 5 Hz "
@@ -86,6 +93,14 @@ def record(
     gust: Annotated[float, typer.Option(help="Wind gust standard deviation in m/s (simulator).")] = 0.0,
     test_trace: Annotated[bool, typer.Option("--test-trace", help="coverage: fly the fixed test user trace "
                                                                   "of `eval coverage`.")] = False,
+    scenario: Annotated[str, typer.Option(help="tactical: a built-in scenario (a2a-3v3, a2g-3v3, a2g-3v2) or a "
+                                               "scenario YAML file.")] = "a2a-3v3",
+    random_starts: Annotated[bool, typer.Option("--random-starts", help="tactical: randomise every episode's "
+                                                                        "start (the scenario's randomise: "
+                                                                        "block).")] = False,
+    num_envs: Annotated[int, typer.Option(help="tactical: episodes flown at once (vectorised).")] = 16,
+    image_every: Annotated[int, typer.Option(help="tactical: a top-down picture every N steps on "
+                                                  "/tactical/image (0: none, ~5x faster).")] = 1,
     overwrite: Overwrite = False,
 ) -> None:
     """Fly episodes and record them to an MCAP flight log (viewable in Foxglove).
@@ -97,9 +112,20 @@ def record(
     `mghdata record --source sim --pilot policy:runs/mgh-10k --episodes 20 -o flights/mgh-eval.mcap`
 
     `mghdata record --source coverage --pilot policy:runs/adqn-cov --episodes 3 -o flights/cov.mcap`
+
+    `mghdata record --source tactical --scenario a2g-3v2 --pilot rules --episodes 200 --random-starts -o
+    flights/cgf-a2g.mcap`
     """
     if source == Source.coverage:
         _record_coverage(output, pilot, episodes or 1, seed, test_trace, overwrite)
+        return
+    if source == Source.tactical:
+        if samples is not None or duration is not None:
+            raise BadArgumentError("--source tactical records whole episodes: give --episodes")
+        given = ctx.get_parameter_source("max_steps")   # the default (100) is the quadcopter's, not a scenario's
+        _record_tactical(output, pilot, 1 if episodes is None else episodes, seed, scenario, random_starts,
+                         num_envs, None if given is not None and given.name == "DEFAULT" else max_steps, image_every,
+                         overwrite)
         return
     from dataclasses import replace
 
@@ -162,6 +188,70 @@ def _record_coverage(output: Path, pilot: str, episodes: int, seed: int | None, 
         typer.echo(f"interrupted: {line} (closed cleanly)", err=True)
         raise typer.Exit(130)
     typer.echo(line)
+
+
+def _record_tactical(output: Path, pilot: str, episodes: int, seed: int | None, scenario: str, random_starts: bool,
+                     num_envs: int, max_steps: int | None, image_every: int, overwrite: bool) -> None:
+    from mghdata.outputs import check_output, remove_path
+    from mghdata.tactical.log import make_env, record_tactical, tactical_pilot
+
+    make_env(scenario, 1, random_starts, max_steps)  # a bad scenario or argument fails before any file is touched
+    flyer = tactical_pilot(pilot, seed)
+    if episodes < 1:
+        raise BadArgumentError(f"--episodes must be at least 1, got {episodes}")
+    if num_envs < 1:
+        raise BadArgumentError(f"--num-envs must be at least 1, got {num_envs}")
+    remove_path(check_output(output, overwrite))
+    rec = record_tactical(scenario, output, episodes, flyer, seed=seed, random_start=random_starts,
+                          num_envs=num_envs, max_steps=max_steps, image_every=image_every,
+                          pilot_name={"expert": "rules"}.get(pilot, pilot))
+    outcomes = ", ".join(f"{k} {v}" for k, v in sorted(rec.outcomes.items()))
+    line = (f"{rec.episodes} episodes ({outcomes}), {rec.samples} samples in {rec.wall_s:.1f} s "
+            f"({rec.samples_per_s:,.0f} samples/s) -> {rec.path}")
+    if rec.interrupted:
+        typer.echo(f"interrupted: {line} (closed cleanly)", err=True)
+        raise typer.Exit(130)
+    typer.echo(line)
+
+
+@sim_app.command("tactical")
+def sim_tactical(
+    scenario: Annotated[str, typer.Option(help="A built-in scenario (a2a-3v3, a2g-3v3, a2g-3v2) or a scenario "
+                                               "YAML file.")] = "a2a-3v3",
+    pilot: Annotated[str, typer.Option(help="Who flies the agents: rules (the rule-based F-16s) or "
+                                            "random.")] = "rules",
+    seed: Annotated[int | None, typer.Option(help="Seed: the same seed flies the same episode.")] = None,
+    random_start: Annotated[bool, typer.Option("--random-start", help="Randomise the start.")] = False,
+    max_steps: Annotated[int | None, typer.Option(help="Episode horizon in 1 s steps [default: the "
+                                                       "scenario's, 250].")] = None,
+    render: Annotated[Path | None, typer.Option(help="Write a self-contained HTML replay (animated top-down "
+                                                     "view, event list) here.")] = None,
+    from_log: Annotated[Path | None, typer.Option(help="Replay an episode of this tactical log instead of "
+                                                       "flying one.")] = None,
+    episode: Annotated[int, typer.Option(help="With --from-log: which episode.")] = 0,
+    size: Annotated[int, typer.Option(help="Replay picture size in pixels.")] = 480,
+    overwrite: Overwrite = False,
+) -> None:
+    """Fly one tactical engagement (or take one from a log), print its outcome, and render a replay.
+
+    Examples:
+
+    `mghdata sim tactical --scenario a2a-3v3 --seed 1 --pilot rules --render replay.html`
+
+    `mghdata sim tactical --from-log flights/cgf-a2g.mcap --episode 3 --render replay.html`
+    """
+    from mghdata.outputs import check_output
+    from mghdata.tactical.replay import from_log as load_engagement
+    from mghdata.tactical.replay import simulate, write_replay
+
+    if render is not None:
+        check_output(render, overwrite)
+    engagement = load_engagement(from_log, episode) if from_log is not None else \
+        simulate(scenario, pilot, seed, random_start, max_steps)
+    summary = engagement.summary()
+    typer.echo(", ".join(f"{k}: {v}" for k, v in summary.items() if v is not None))
+    if render is not None:
+        typer.echo(f"replay -> {write_replay(engagement, render, size=size, overwrite=overwrite)}")
 
 
 @app.command()

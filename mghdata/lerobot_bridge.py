@@ -7,6 +7,9 @@ the action taken there, and the labels of what followed (``next.reward``,
 ``next.done`` for termination by success or collision, ``next.success``). The
 last frame of each episode is the terminal observation: its action is zeros and
 it starts no transition, so frame ``k + 1`` is always the next state of frame ``k``.
+
+A tactical log (``source: tactical``) converts to its own view, one LeRobot episode per logged
+episode and agent (see :func:`tactical_to_lerobot`).
 """
 
 from __future__ import annotations
@@ -187,6 +190,8 @@ def mcap_to_lerobot(log_path: str | Path, out: str | Path, image_size: int = 64,
     if not 8 <= image_size <= 1024:
         raise BadArgumentError(f"--image-size must be between 8 and 1024, got {image_size}")
     reader = FlightLogReader(log_path)
+    if reader.recording().get("source") == "tactical":
+        return tactical_to_lerobot(reader, out, repo_id=repo_id, overwrite=overwrite, progress=progress)
     recording = _check_log(reader)
     fps = round(float(recording.get("control_rate_hz", 5)))
     action_dim = len(recording.get("action_names", ACTION_NAMES))
@@ -227,6 +232,78 @@ def mcap_to_lerobot(log_path: str | Path, out: str | Path, image_size: int = 64,
             raise BadInputError("has no complete episode to convert", reader.path)
         dataset.finalize()
         _remove_empty_dirs(staging / "images")
+    return ConversionSummary(out, episodes, frames, skipped)
+
+
+def tactical_to_lerobot(log: str | Path | FlightLogReader, out: str | Path, repo_id: str | None = None,
+                        overwrite: bool = False, progress: bool = True) -> ConversionSummary:
+    """A tactical log as a LeRobot dataset for behaviour cloning: one episode per (logged episode, agent).
+
+    Frame ``k`` of an agent's episode: ``observation.state`` (its own observation at step k,
+    float32), ``action`` (its manoeuvre, float32 (3,) in [-1, 1]), ``action.tactical`` (one id
+    per group: self, fire, message; int64 (3,)), ``action.mask`` (the valid tactical actions at
+    step k, bool, the three group masks concatenated; the names say which entry is which),
+    ``next.reward`` (its reward for the step), ``next.done`` (the episode ended by the rules, not
+    by the horizon), and ``agent_index`` / ``log_episode`` to find the agents of one engagement.
+    As for the quadcopter, the last frame is the terminal observation: no-op action, reward 0.
+    """
+    import datasets
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from mghdata.log.schemas import TOPIC_TACTICAL_OBSERVATION, TOPIC_TACTICAL_REWARD
+    from mghdata.tactical.log import TERMINAL_OUTCOMES, check_tactical_log, iter_tactical_episodes, tactical_features
+
+    datasets.disable_progress_bars()
+    reader = log if isinstance(log, FlightLogReader) else FlightLogReader(log)
+    recording = check_tactical_log(reader)
+    features = tactical_features(recording)
+    agents = list(recording["agents"])
+    n_mask = features["action.mask"]["shape"][0]
+    fps = max(round(float(recording.get("control_rate_hz", 1))), 1)
+    description = recording.get("scenario_description") or recording.get("scenario", "tactical")
+    out = Path(out)
+    episodes = frames = skipped = 0
+    topics = (TOPIC_EPISODE, TOPIC_TACTICAL_OBSERVATION, TOPIC_ACTION, TOPIC_TACTICAL_REWARD)
+    with staged_output(out, overwrite) as staging, Progress(disable=not progress) as bar:
+        task = bar.add_task("converting episodes", total=None)
+        dataset = LeRobotDataset.create(repo_id=repo_id or f"mghdata/{out.name}", fps=fps, features=features,
+                                        root=staging, robot_type=recording.get("vehicle", "tactical-sim"),
+                                        use_videos=False)
+        for ep in iter_tactical_episodes(reader, topics):
+            terminated = ep.outcome in TERMINAL_OUTCOMES
+            for a, agent in enumerate(agents):
+                obs, masks = ep.observations.get(agent, []), ep.masks.get(agent, [])
+                acts, rewards = ep.actions.get(agent, []), ep.rewards.get(agent, [])
+                n = min(len(acts), len(rewards), len(obs) - 1, len(masks) - 1)
+                if n < 1:
+                    skipped += 1
+                    continue
+                text = f"{recording.get('scenario')}: fly {agent} ({description})"
+                for k in range(n + 1):
+                    last = k == n
+                    mask = np.asarray(masks[k], dtype=bool)
+                    if mask.shape != (n_mask,):
+                        raise BadInputError(f"episode {ep.index}, {agent}, step {k}: a mask of {mask.size} entries, "
+                                            f"the recording says {n_mask}", reader.path)
+                    dataset.add_frame({
+                        "observation.state": np.asarray(obs[k], np.float32),
+                        "action": np.zeros(3, np.float32) if last else np.asarray(acts[k]["manoeuvre"], np.float32),
+                        "action.tactical": np.zeros(3, np.int64) if last
+                        else np.asarray(acts[k]["tactical"], np.int64),
+                        "action.mask": mask,
+                        "next.reward": np.array([0.0 if last else rewards[k]["reward"]], np.float32),
+                        "next.done": np.array([terminated and k >= n - 1]),
+                        "agent_index": np.array([a], np.int64),
+                        "log_episode": np.array([ep.index], np.int64),
+                        "task": text,
+                    })
+                dataset.save_episode()
+                episodes += 1
+                frames += n + 1
+            bar.advance(task)
+        if episodes == 0:
+            raise BadInputError("has no complete episode to convert", reader.path)
+        dataset.finalize()
     return ConversionSummary(out, episodes, frames, skipped)
 
 

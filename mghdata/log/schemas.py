@@ -15,6 +15,11 @@ TOPIC_DETECTION = "/target/detection"
 TOPIC_EPISODE = "/episode"
 TOPIC_COVERAGE = "/coverage/state"
 TOPIC_COVERAGE_IMAGE = "/coverage/image"
+TOPIC_TACTICAL_ENTITIES = "/tactical/entities"
+TOPIC_TACTICAL_OBSERVATION = "/tactical/observation"
+TOPIC_TACTICAL_REWARD = "/tactical/reward"
+TOPIC_TACTICAL_EVENTS = "/tactical/events"
+TOPIC_TACTICAL_IMAGE = "/tactical/image"
 
 RECORDING_METADATA = "mghdata.recording"
 WORLD_FRAME = "room"
@@ -69,9 +74,17 @@ JSON_SCHEMAS: dict[str, dict] = {
         "properties": {
             "episode": {"type": "integer"},
             "event": {"enum": ["start", "end"]},
-            "outcome": {"enum": ["success", "collision", "timeout", "interrupted"]},
+            "outcome": {"enum": ["success", "collision", "timeout", "interrupted", "win", "draw", "loss"],
+                        "description": "quadcopter: success, collision; tactical: win, draw, loss (paper 001 "
+                                       "§5.2); any: timeout (horizon), interrupted (Ctrl-C)"},
             "steps": {"type": "integer"},
             "seed": {"type": ["integer", "null"]},
+            "scenario": {"type": "string", "description": "tactical: the scenario's name"},
+            "agents": {"type": "array", "items": {"type": "string"}},
+            "returns": {"type": "object", "description": "tactical: each agent's summed reward",
+                        "additionalProperties": {"type": "number"}},
+            "enemies_destroyed": {"type": "integer"},
+            "agents_destroyed": {"type": "integer"},
         },
         "required": ["episode", "event"],
     },
@@ -91,6 +104,89 @@ JSON_SCHEMAS: dict[str, dict] = {
         },
         "required": ["episode", "step", "uav_cells", "user_cells", "sinr_db", "mean_sinr_db", "outages"],
     },
+    "mghdata.TacticalEntities": {
+        "title": "mghdata.TacticalEntities",
+        "description": "Every entity of a tactical scenario and the missiles in flight, at a step (true state). "
+                       "ENU metres; heading and turret as ENU yaw in rad (0 = east, counter-clockwise).",
+        "type": "object",
+        "properties": {
+            **_tick,
+            "time_s": {"type": "number"},
+            "entities": {"type": "array", "items": {"type": "object", "properties": {
+                "name": {"type": "string"},
+                "side": {"enum": ["blue", "red"]},
+                "type": {"type": "string", "description": "platform, e.g. F-16, MiG-29, ZSU-23-4"},
+                "kind": {"enum": ["air", "ground"]},
+                "intelligent": {"type": "boolean", "description": "an agent (the learner flies it)"},
+                "position": {**_vec, "description": "x east, y north, altitude, m"},
+                "heading": {"type": "number"},
+                "speed": {"type": "number", "description": "m/s"},
+                "turret": {"type": "number", "description": "ground units: turret yaw, rad"},
+                "damage": {"type": "integer", "description": "0-3; 3 destroys"},
+                "alive": {"type": "boolean"},
+                "radar_on": {"type": "boolean"},
+                "jammer_on": {"type": "boolean"},
+                "chaff_left": {"type": "integer"},
+                "rounds": {"type": "array", "items": {"type": "integer"}, "description": "radar, IR weapon"},
+            }, "required": ["name", "side", "type", "position", "heading", "speed", "damage", "alive"]}},
+            "missiles": {"type": "array", "items": {"type": "object", "properties": {
+                "id": {"type": "integer"}, "shooter": {"type": "string"}, "target": {"type": "string"},
+                "weapon": {"type": "string"}, "position": _vec, "flight_time_s": {"type": "number"}}}},
+        },
+        "required": ["episode", "step", "entities"],
+    },
+    "mghdata.TacticalObservation": {
+        "title": "mghdata.TacticalObservation",
+        "description": "What one agent observes at a step (its own sensors and datalink; names in the recording's "
+                       "observation_names) and the mask of its valid tactical actions (groups layout, flat; names "
+                       "in mask_names).",
+        "type": "object",
+        "properties": {**_tick, "agent": {"type": "string"}, "values": _vec,
+                       "action_mask": {"type": "array", "items": {"enum": [0, 1]}}},
+        "required": ["episode", "step", "agent", "values", "action_mask"],
+    },
+    "mghdata.TacticalAction": {
+        "title": "mghdata.TacticalAction",
+        "description": "One agent's hybrid action at a step: a continuous manoeuvre in [-1, 1] and one id per "
+                       "tactical group (self, fire, message; 0 = nothing from that group).",
+        "type": "object",
+        "properties": {
+            **_tick,
+            "agent": {"type": "string"},
+            "manoeuvre": {**_vec, "description": "speed, heading and altitude rates as fractions of the limits"},
+            "manoeuvre_names": {"type": "array", "items": {"type": "string"}},
+            "tactical": {"type": "array", "items": {"type": "integer"}, "description": "self, fire, message ids"},
+            "tactical_names": {"type": "array", "items": {"type": "string"}},
+        },
+        "required": ["episode", "step", "agent", "manoeuvre", "tactical"],
+    },
+    "mghdata.TacticalReward": {
+        "title": "mghdata.TacticalReward",
+        "description": "One agent's reward for the step that led to this one (paper 001 §5.3): own hit + enemy hit.",
+        "type": "object",
+        "properties": {**_tick, "agent": {"type": "string"}, "reward": {"type": "number"},
+                       "own_hit": {"type": "number"}, "enemy_hit": {"type": "number"}},
+        "required": ["episode", "step", "agent", "reward"],
+    },
+    "mghdata.TacticalEvent": {
+        "title": "mghdata.TacticalEvent",
+        "description": "Something that happened in the step that led to this one: a missile launch, a gun burst, a "
+                       "hit (damage = the target's level after it), a miss (reason: miss, chaff, jammer, lost_lock) "
+                       "or a kill.",
+        "type": "object",
+        "properties": {
+            **_tick,
+            "time_s": {"type": "number"},
+            "type": {"enum": ["launch", "burst", "hit", "miss", "kill"]},
+            "shooter": {"type": ["string", "null"]},
+            "target": {"type": "string"},
+            "weapon": {"type": ["string", "null"]},
+            "range_m": {"type": "number"},
+            "damage": {"type": "integer"},
+            "reason": {"type": "string"},
+        },
+        "required": ["episode", "step", "type", "target"],
+    },
     "mghdata.Vector": {
         "title": "mghdata.Vector",
         "description": "A named numeric vector: a LeRobot feature with no mghdata topic of its own.",
@@ -106,4 +202,9 @@ TOPIC_SCHEMAS = {
     TOPIC_DETECTION: "mghdata.TargetDetection",
     TOPIC_EPISODE: "mghdata.Episode",
     TOPIC_COVERAGE: "mghdata.CoverageState",
+    TOPIC_TACTICAL_ENTITIES: "mghdata.TacticalEntities",
+    TOPIC_TACTICAL_OBSERVATION: "mghdata.TacticalObservation",
+    TOPIC_TACTICAL_REWARD: "mghdata.TacticalReward",
+    TOPIC_TACTICAL_EVENTS: "mghdata.TacticalEvent",
 }
+"""The default schema of each JSON topic; ``/pilot/action`` of a tactical log is ``mghdata.TacticalAction``."""

@@ -16,25 +16,32 @@ state for a centralised critic. Actions: ``{"manoeuvre": Box(-1, 1, (3,)), "tact
 :mod:`mghdata.tactical.actions`. Rewards and done are paper §5.2–5.3 (:mod:`mghdata.tactical.vec_env`):
 every agent terminates together when an intelligent entity or all enemies are destroyed, and is
 truncated after 250 steps. ``infos[agent]`` holds its own-hit and enemy-hit parts of the reward.
+``render_mode="rgb_array"``: :meth:`render` returns the top-down picture of the logs' image topic
+(:mod:`mghdata.tactical.render`), 480x480 RGB, with the step's events.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from mghdata.errors import BadArgumentError
 from mghdata.tactical.actions import HybridActionSpace
 from mghdata.tactical.observe import observation_names
 from mghdata.tactical.scenario import BehaviourSpec, Scenario
 from mghdata.tactical.sim import SimConfig
 from mghdata.tactical.vec_env import TacticalVecEnv
 
+if TYPE_CHECKING:
+    from mghdata.tactical.log import TacticalScene
+
 
 class TacticalParallelEnv(ParallelEnv):
-    metadata = {"name": "mghdata_tactical_v0", "render_modes": [], "is_parallelizable": True}
+    metadata = {"name": "mghdata_tactical_v0", "render_modes": ["rgb_array"], "render_fps": 10,
+                "is_parallelizable": True}
 
     def __init__(self, scenario: str | Scenario = "a2a-3v3", *, layout: str = "single", random_start: bool = False,
                  behaviours: dict[str, str | BehaviourSpec] | None = None, enemy_hit_credit: str = "paper",
@@ -43,7 +50,11 @@ class TacticalParallelEnv(ParallelEnv):
                                   enemy_hit_credit=enemy_hit_credit, max_steps=max_steps, config=config,
                                   autoreset=False)
         self.scenario = self.vec.scenario
+        if render_mode not in (None, "rgb_array"):
+            raise BadArgumentError(f"render_mode must be None or 'rgb_array', not {render_mode!r}")
         self.render_mode = render_mode
+        self._renderer = self._scene = None
+        self._events: list[dict] = []
         self.possible_agents = list(self.vec.agents)
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
@@ -68,6 +79,7 @@ class TacticalParallelEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         self._obs, self._mask, _ = self.vec.reset(seed=seed)
         self.agents = list(self.possible_agents)
+        self._renderer, self._events = None, []
         return self._observations(), {a: {} for a in self.agents}
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
@@ -79,7 +91,11 @@ class TacticalParallelEnv(ParallelEnv):
             i = self._index[agent]
             manoeuvre[0, i] = np.asarray(action["manoeuvre"], dtype=float).reshape(3)
             tactical[0, i] = np.asarray(action["tactical"], dtype=np.int64)
+        alive0 = self.vec.sim.alive.copy()
         self._obs, self._mask, reward, terminated, truncated, info = self.vec.step(manoeuvre, tactical)
+        if self.render_mode is not None:
+            self._events = self._render_scene().step_events(info["events"], alive0 & ~self.vec.sim.alive,
+                                                            self.vec.sim.damage).get(0, [])
         agents = self.agents
         observations = self._observations()
         rewards = {a: float(reward[0, self._index[a]]) for a in agents}
@@ -102,8 +118,27 @@ class TacticalParallelEnv(ParallelEnv):
         return {a: {"manoeuvre": manoeuvre[0, self._index[a]].astype(np.float32),
                     "tactical": np.asarray(tactical[0, self._index[a]])} for a in self.agents}
 
-    def render(self) -> None:
-        return None
+    def render(self) -> np.ndarray | None:
+        """The top-down picture now (``render_mode="rgb_array"``), else None."""
+        if self.render_mode is None:
+            return None
+        from mghdata.tactical.log import StateSnapshot
+        from mghdata.tactical.render import FrameRenderer
+
+        scene, t = self._render_scene(), int(self.vec.sim.t[0])
+        if self._renderer is None:
+            self._renderer = FrameRenderer(480, [{"name": n, "radar_range_m": float(r), "radar_half_fov_rad": float(h)}
+                                                 for n, r, h in zip(scene.names, self.vec.sim.radar_range,
+                                                                    self.vec.sim.radar_half)], self.scenario.name)
+        frame = scene.entities_body(StateSnapshot.take(self.vec, self._obs, self._mask), 0, 0, t)
+        return self._renderer.render(frame, [{**e, "step": t, "time_s": t * scene.dt} for e in self._events])
+
+    def _render_scene(self) -> TacticalScene:
+        if self._scene is None:
+            from mghdata.tactical.log import TacticalScene
+
+            self._scene = TacticalScene(self.vec)
+        return self._scene
 
     def close(self) -> None:
         pass

@@ -127,6 +127,15 @@ class TacticalVecEnv:
         obs, mask = self.observe()
         return obs, mask, {}
 
+    def reset_where(self, which: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Start scenarios ``which`` (B,) again, the others untouched (what autoreset does); observations and masks."""
+        which = np.asarray(which, dtype=bool)
+        self.sim.reset(which=which)
+        self._reset_behaviours(which)
+        self._ep_own[which] = 0.0
+        self._ep_enemy[which] = 0.0
+        return self.observe()
+
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
         """Agents' observations (B, A, D) float32 and tactical masks (B, A, n) int8, from their perceptions."""
         view = perceive(self.sim, self.agent_idx)
@@ -164,10 +173,7 @@ class TacticalVecEnv:
             info.update(self._episode_info(done, terminated))
         if self.autoreset and done.any():
             info["final_observation"], info["final_mask"] = self.observe()
-            sim.reset(which=done)
-            self._reset_behaviours(done)
-            self._ep_own[done] = 0.0
-            self._ep_enemy[done] = 0.0
+            self.reset_where(done)
         obs, mask = self.observe()
         return obs, mask, own + enemy, terminated, truncated, info
 

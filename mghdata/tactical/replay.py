@@ -1,0 +1,71 @@
+"""Watch an engagement: ``mghdata sim tactical --render replay.html`` (fly one) or ``--from-log`` (a logged one).
+
+Both paths make the same :class:`~mghdata.tactical.log.TacticalEpisode` (the log's message bodies)
+and :func:`~mghdata.tactical.render.replay_html` draws it, so what a replay shows is exactly what
+a recording holds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from mghdata.errors import BadArgumentError
+from mghdata.outputs import check_output
+from mghdata.tactical.log import TacticalEpisode, TacticalRunner, make_env, read_tactical_episode, recording_metadata
+from mghdata.tactical.log import tactical_pilot as make_pilot
+from mghdata.tactical.render import replay_html
+from mghdata.tactical.scenario import Scenario
+
+
+@dataclass
+class Engagement:
+    """One episode and the recording it belongs to (real or, for a fresh simulation, as it would be logged)."""
+
+    episode: TacticalEpisode
+    recording: dict
+
+    def summary(self) -> dict[str, object]:
+        end = self.episode.end or {}
+        rec = self.recording
+        out: dict[str, object] = {"scenario": rec.get("scenario"), "episode": self.episode.index,
+                                  "pilot": rec.get("pilot"), "seed": rec.get("seed"),
+                                  "random start": rec.get("random_start"), "outcome": self.episode.outcome,
+                                  "steps": self.episode.steps}
+        for key in ("enemies_destroyed", "agents_destroyed"):
+            if key in end:
+                out[key.replace("_", " ")] = end[key]
+        for agent, value in (end.get("returns") or {}).items():
+            out[f"return {agent}"] = round(float(value), 1)
+        return out
+
+
+def simulate(scenario: str | Path | Scenario = "a2a-3v3", pilot: str = "rules", seed: int | None = None,
+             random_start: bool = False, max_steps: int | None = None) -> Engagement:
+    """Fly one episode (the rule-based expert or a random masked policy flies the agents)."""
+    env = make_env(scenario, 1, random_start, max_steps)
+    runner = TacticalRunner(env, make_pilot(pilot, seed), seed)
+    episode = next(runner.run(1))
+    return Engagement(episode, recording_metadata(env, pilot, seed, random_start))
+
+
+def from_log(path: str | Path, episode: int = 0) -> Engagement:
+    episode_, recording = read_tactical_episode(path, episode)
+    return Engagement(episode_, recording)
+
+
+def write_replay(engagement: Engagement, output: str | Path, size: int = 480, overwrite: bool = False) -> Path:
+    """A self-contained HTML replay (frames inline, no network) of one engagement."""
+    if not 128 <= size <= 2048:
+        raise BadArgumentError(f"--size must be between 128 and 2048, got {size}")
+    output = check_output(output, overwrite)
+    ep, rec = engagement.episode, engagement.recording
+    if not ep.frames:
+        raise BadArgumentError(f"episode {ep.index} has no frames to replay")
+    title = f"{rec.get('scenario', 'tactical')} - episode {ep.index} - {ep.outcome}"
+    page = replay_html(ep.frames, ep.events, title, engagement.summary(), rec.get("entities", ()), size)
+    output.parent.mkdir(parents=True, exist_ok=True)
+    partial = output.with_name(f".{output.name}.partial")
+    partial.write_text(page, encoding="utf-8")
+    partial.replace(output)
+    return output

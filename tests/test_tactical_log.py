@@ -1,0 +1,323 @@
+"""Tactical engagements as flight logs: record, Ctrl-C, LeRobot view, info, HTML replay, CLI errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+from collections import Counter, defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_cli import assert_one_line_error, run
+
+from dataset_tools.info import info
+from mghdata.log.reader import FlightLogReader
+from mghdata.log.schemas import (
+    TOPIC_ACTION,
+    TOPIC_EPISODE,
+    TOPIC_TACTICAL_ENTITIES,
+    TOPIC_TACTICAL_EVENTS,
+    TOPIC_TACTICAL_IMAGE,
+    TOPIC_TACTICAL_OBSERVATION,
+    TOPIC_TACTICAL_REWARD,
+)
+from mghdata.log.writer import FlightLogWriter
+from mghdata.tactical import log as tactical_log_module
+from mghdata.tactical.log import TERMINAL_OUTCOMES, iter_tactical_episodes, record_tactical, tactical_pilot
+
+AGENTS = ["F-16_01", "F-16_02"]
+EPISODES = 3
+
+
+@pytest.fixture(scope="module")
+def tactical_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Three whole a2a-3v3 engagements of the rule-based F-16s, two at a time, from random starts."""
+    path = tmp_path_factory.mktemp("tactical") / "cgf.mcap"
+    rec = record_tactical("a2a-3v3", path, EPISODES, "rules", seed=3, random_start=True, num_envs=2, progress=False)
+    assert rec.episodes == EPISODES and not rec.interrupted
+    return path
+
+
+def _by_episode(path: Path) -> tuple[dict, dict[int, Counter], list]:
+    reader = FlightLogReader(path)
+    counts: dict[int, Counter] = defaultdict(Counter)
+    last_time: dict[str, int] = {}
+    episode_events = []
+    for msg in reader.messages():
+        assert msg.log_time_ns >= last_time.get(msg.topic, 0), msg.topic
+        last_time[msg.topic] = msg.log_time_ns
+        if msg.topic == TOPIC_TACTICAL_IMAGE:
+            assert msg.schema_name == "foxglove.CompressedImage"
+            counts[episode_events[-1]["episode"]][msg.topic] += 1
+            continue
+        body = msg.json()
+        if msg.topic == TOPIC_EPISODE:
+            episode_events.append(body)
+        counts[body["episode"]][msg.topic] += 1
+    return reader.recording(), counts, episode_events
+
+
+def test_record_logs_every_topic_with_consistent_counts(tactical_log: Path) -> None:
+    recording, counts, episode_events = _by_episode(tactical_log)
+    assert recording["source"] == "tactical" and recording["scenario"] == "a2a-3v3" and recording["seed"] == 3
+    assert recording["agents"] == AGENTS and recording["random_start"] is True and recording["pilot"] == "rules"
+    assert recording["features"]["action.tactical"] == {"dtype": "int64", "shape": [3],
+                                                        "names": ["self", "fire", "message"]}
+    assert [e["event"] for e in episode_events] == ["start", "end"] * EPISODES
+    ends = [e for e in episode_events if e["event"] == "end"]
+    assert [e["episode"] for e in ends] == list(range(EPISODES))
+    for end in ends:
+        n, c = end["steps"], counts[end["episode"]]
+        assert end["outcome"] in ("win", "draw", "loss", "timeout") and n > 0
+        assert c[TOPIC_TACTICAL_ENTITIES] == n + 1 and c[TOPIC_TACTICAL_IMAGE] == n + 1
+        assert c[TOPIC_TACTICAL_OBSERVATION] == 2 * (n + 1)
+        assert c[TOPIC_ACTION] == c[TOPIC_TACTICAL_REWARD] == 2 * n
+    assert sum(c[TOPIC_TACTICAL_EVENTS] for c in counts.values()) > 0
+
+
+def test_entities_events_and_rewards_agree_with_each_other(tactical_log: Path) -> None:
+    reader = FlightLogReader(tactical_log)
+    sizes = reader.recording()["group_sizes"]
+    assert sizes == [8, 1 + 3 * 3, 1 + 2]   # self; fire at 3 enemies x 3 kinds; message to 2 friends
+    offsets = [0, sizes[0], sizes[0] + sizes[1]]
+    kinds: Counter = Counter()
+    for ep in iter_tactical_episodes(reader):
+        first, final = ep.frames[0], ep.frames[-1]
+        assert [e["name"] for e in first["entities"]][:3] == ["F-22", *AGENTS]
+        for entity in first["entities"]:
+            assert {"side", "type", "kind", "position", "heading", "speed", "damage", "alive", "radar_on",
+                    "jammer_on"} <= set(entity)
+        dead = {e["name"] for e in final["entities"] if not e["alive"]}
+        kills = [e for e in ep.events if e["type"] == "kill"]
+        assert sorted(k["target"] for k in kills) == sorted(dead)   # every loss is one kill event, by a hit
+        for kill in kills:
+            assert any(h["type"] == "hit" and h["target"] == kill["target"] and h["step"] == kill["step"]
+                       and h["shooter"] == kill["shooter"] for h in ep.events)
+        kinds.update(e["type"] for e in ep.events)
+        for agent in AGENTS:
+            assert len(ep.observations[agent]) == len(ep.masks[agent]) == ep.steps + 1
+            assert [a["step"] for a in ep.actions[agent]] == list(range(ep.steps))
+            assert [r["step"] for r in ep.rewards[agent]] == list(range(1, ep.steps + 1))
+            assert ep.end["returns"][agent] == pytest.approx(sum(r["reward"] for r in ep.rewards[agent]))
+            for action, mask in zip(ep.actions[agent], ep.masks[agent]):   # the expert only picks valid actions
+                assert all(mask[o + g] == 1 for o, g in zip(offsets, action["tactical"]))
+                assert all(-1 <= v <= 1 for v in action["manoeuvre"])
+        if ep.outcome in TERMINAL_OUTCOMES:
+            assert dead
+    assert kinds["launch"] > 0 and kinds["hit"] + kinds["miss"] > 0
+
+
+def test_same_seed_same_log_other_seed_other_log(tmp_path: Path) -> None:
+    def bodies(seed: int) -> list[bytes]:
+        path = tmp_path / f"s{seed}-{len(list(tmp_path.iterdir()))}.mcap"
+        record_tactical("a2g-3v2", path, 3, "random", seed=seed, random_start=True, num_envs=2, max_steps=12,
+                        image_every=0, progress=False)
+        return [m.data for m in FlightLogReader(path).messages()]
+
+    assert bodies(1) == bodies(1)
+    assert bodies(1) != bodies(2)
+
+
+def _interrupting_pilot(at_call: int, how: str):
+    rules = tactical_pilot("rules")
+    calls = 0
+
+    def pilot(obs, mask, env):
+        nonlocal calls
+        calls += 1
+        if calls == at_call:
+            if how == "raise":
+                raise KeyboardInterrupt
+            os.kill(os.getpid(), signal.SIGINT)   # Ctrl-C: the recorder stops after this step
+        return rules(obs, mask, env)
+
+    return pilot
+
+
+@pytest.mark.parametrize("how", ["raise", "sigint"])
+def test_interrupted_recording_stays_readable(tmp_path: Path, how: str) -> None:
+    path = tmp_path / "cut.mcap"
+    rec = record_tactical("a2a-3v3", path, 5, _interrupting_pilot(10, how), seed=0, num_envs=2, progress=False)
+    assert rec.interrupted and rec.episodes == 2 and rec.outcomes == Counter(interrupted=2)
+    steps = 9 if how == "raise" else 10
+    episodes = list(iter_tactical_episodes(FlightLogReader(path)))
+    assert [ep.outcome for ep in episodes] == ["interrupted", "interrupted"]
+    for ep in episodes:
+        assert ep.steps == steps and len(ep.frames) == steps + 1
+        assert all(len(ep.actions[a]) == steps and len(ep.observations[a]) == steps + 1 for a in AGENTS)
+    assert info(path)["outcomes"] == {"interrupted": 2}
+
+
+def test_ctrl_c_in_the_cli_exits_130_with_a_readable_log(capsys: pytest.CaptureFixture, tmp_path: Path,
+                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(tactical_log_module, "tactical_pilot", lambda name, seed=None: _interrupting_pilot(5, "sigint"))
+    out = tmp_path / "stopped.mcap"
+    code, _, err = run(capsys, "record", "--source", "tactical", "--scenario", "a2g-3v2", "--episodes", "50",
+                       "--num-envs", "2", "--image-every", "0", "-o", str(out))
+    assert code == 130 and "interrupted: 2 episodes (interrupted 2)" in err and "closed cleanly" in err
+    assert [ep.steps for ep in iter_tactical_episodes(FlightLogReader(out))] == [5, 5]
+
+
+def test_converts_to_lerobot_with_the_hybrid_action_and_masks(capsys: pytest.CaptureFixture, tactical_log: Path,
+                                                             tmp_path: Path) -> None:
+    import torch
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    out = tmp_path / "cgf"
+    code, stdout, _ = run(capsys, "convert", str(tactical_log), "--to", "lerobot", "-o", str(out))
+    assert code == 0 and f"{EPISODES * 2} episodes" in stdout
+    ds = LeRobotDataset("mghdata/cgf", root=out, video_backend="pyav")
+    assert ds.meta.total_episodes == EPISODES * 2 and ds.fps == 1
+    features = ds.meta.features
+    assert features["action.tactical"]["dtype"] == "int64" and features["action.mask"]["dtype"] == "bool"
+    assert features["action.mask"]["names"][:2] == ["self:none", "self:radar_on"]
+    assert tuple(features["observation.state"]["shape"]) == (111,) and tuple(features["action.mask"]["shape"]) == (21,)
+
+    logged = next(iter_tactical_episodes(FlightLogReader(tactical_log)))
+    n = logged.steps
+    frames = ds.hf_dataset.with_format("numpy")
+    column = {key: np.asarray(frames[key]).reshape(-1) for key in ("log_episode", "agent_index")}
+    rows = np.flatnonzero((column["log_episode"] == 0) & (column["agent_index"] == 1))
+    assert len(rows) == n + 1   # every step of F-16_02 in episode 0, then its terminal observation
+    first = ds[int(rows[0])]
+    assert first["action.tactical"].dtype == torch.int64 and first["action.tactical"].shape == (3,)
+    assert first["action.mask"].dtype == torch.bool and first["action.mask"].shape == (21,)
+    assert first["action"].dtype == torch.float32 and first["task"].startswith("a2a-3v3: fly F-16_02")
+    agent = "F-16_02"
+    got = {key: np.stack([np.asarray(frames[int(i)][key]) for i in rows]) for key in
+           ("observation.state", "action", "action.tactical", "action.mask", "next.reward", "next.done")}
+    np.testing.assert_array_equal(got["observation.state"], np.asarray(logged.observations[agent], np.float32))
+    np.testing.assert_array_equal(got["action"][:n], np.asarray([a["manoeuvre"] for a in logged.actions[agent]],
+                                                                 np.float32))
+    np.testing.assert_array_equal(got["action.tactical"][:n], [a["tactical"] for a in logged.actions[agent]])
+    np.testing.assert_array_equal(got["action.mask"], np.asarray(logged.masks[agent], bool))
+    np.testing.assert_array_equal(got["next.reward"].reshape(-1)[:n], [r["reward"] for r in logged.rewards[agent]])
+    assert np.all(got["action.tactical"][n] == 0) and got["next.reward"].reshape(-1)[n] == 0
+    done = got["next.done"].reshape(-1)
+    assert not done[:n - 1].any() and done[n - 1] == (logged.outcome in TERMINAL_OUTCOMES)
+
+    summary = info(out)
+    assert summary["episodes"] == EPISODES * 2 and "success_rate" not in summary
+    assert run(capsys, "dataset", "validate", str(out))[0] == 0
+
+
+def test_info_summarises_a_tactical_log(tactical_log: Path) -> None:
+    summary = info(tactical_log)
+    episodes = list(iter_tactical_episodes(FlightLogReader(tactical_log), topics=()))
+    assert summary["episodes"] == EPISODES and "success_rate" not in summary   # no success in a fight
+    assert summary["samples"] == 2 * sum(ep.end["steps"] for ep in episodes)
+    assert sum(summary["outcomes"].values()) == EPISODES
+    assert summary["recording"]["source"] == "tactical"
+
+
+def _check_html(path: Path, frames: int) -> str:
+    page = path.read_text()
+    assert page.startswith("<!doctype html>") and "<script>" in page
+    assert not re.search(r"https?://|<link|<script src|@import|url\(", page)   # self-contained: no network
+    steps = json.loads(re.search(r"const STEPS = (\[.*?\]);", page).group(1))
+    assert len(steps) == frames == page.count('"iVBORw0KGgo')    # one inline PNG per frame
+    return page
+
+
+def test_sim_tactical_renders_a_self_contained_html_replay(capsys: pytest.CaptureFixture, tactical_log: Path,
+                                                          tmp_path: Path) -> None:
+    html = tmp_path / "replay.html"
+    code, out, _ = run(capsys, "sim", "tactical", "--scenario", "a2g-3v2", "--seed", "0", "--max-steps", "15",
+                       "--render", str(html))
+    assert code == 0 and "outcome: timeout" in out and "steps: 15" in out
+    page = _check_html(html, 16)
+    node = shutil.which("node")
+    if node:   # the player itself runs: show(), play, step, against a tiny DOM stand-in
+        script = page[page.index("<script>") + 8:page.index("</script>")]
+        harness = tmp_path / "player.js"
+        harness.write_text(_DOM_STUB + script + _DOM_CHECK)
+        proc = subprocess.run([node, str(harness)], capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 0 and proc.stdout.split() == ["ok", "15", "step", "2", "/", "15"], proc.stderr
+
+    code, _, err = run(capsys, "sim", "tactical", "--scenario", "a2g-3v2", "--max-steps", "3", "--render", str(html))
+    assert_one_line_error(code, err, "replay.html", "--overwrite")
+
+    logged = list(iter_tactical_episodes(FlightLogReader(tactical_log), topics=()))[1]
+    from_log = tmp_path / "from-log.html"
+    code, out, _ = run(capsys, "sim", "tactical", "--from-log", str(tactical_log), "--episode", "1", "--size", "256",
+                       "--render", str(from_log))
+    assert code == 0 and f"outcome: {logged.outcome}" in out
+    _check_html(from_log, logged.end["steps"] + 1)
+
+
+_DOM_STUB = """
+const els = {};
+function el(id) {
+  return els[id] || (els[id] = {children: [], dataset: {}, appendChild(c) { this.children.push(c); }});
+}
+global.document = {getElementById: el, createElement: () => ({dataset: {}}), addEventListener: () => {}};
+const ticks = [];
+global.setInterval = (f) => { ticks.push(f); return ticks.length; };
+global.clearInterval = () => {};
+"""
+_DOM_CHECK = """
+if (!el("frame").src.startsWith("data:image/png;base64,")) throw new Error("no frame shown");
+el("play").onclick(); ticks[0](); ticks[0]();
+console.log("ok", el("slider").max, el("label").textContent);
+"""
+
+
+def test_cli_records_a_tactical_log(capsys: pytest.CaptureFixture, tmp_path: Path) -> None:
+    out = tmp_path / "cgf-a2g.mcap"
+    code, stdout, _ = run(capsys, "record", "--source", "tactical", "--scenario", "a2g-3v2", "--pilot", "random",
+                          "--episodes", "3", "--random-starts", "--max-steps", "10", "--image-every", "5",
+                          "--seed", "2", "-o", str(out))
+    assert code == 0 and "3 episodes (timeout 3)" in stdout and "30 samples" in stdout and "samples/s" in stdout
+    recording, counts, _ = _by_episode(out)
+    assert recording["pilot"] == "random" and recording["max_steps"] == 10
+    assert all(c[TOPIC_TACTICAL_IMAGE] == 3 for c in counts.values())   # steps 0, 5 and the last (10)
+
+
+def test_cli_bad_inputs_are_one_line_errors(capsys: pytest.CaptureFixture, tmp_path: Path) -> None:
+    out = tmp_path / "x.mcap"
+    cases = [
+        (["record", "--source", "tactical", "--scenario", "a2x-9v9", "-o", str(out)], ["unknown scenario", "a2x-9v9"]),
+        (["record", "--source", "tactical", "--pilot", "autopilot", "-o", str(out)], ["autopilot", "rules"]),
+        (["record", "--source", "tactical", "--episodes", "0", "-o", str(out)], ["--episodes"]),
+        (["record", "--source", "tactical", "--samples", "10", "-o", str(out)], ["--episodes"]),
+        (["record", "--source", "tactical", "--num-envs", "0", "-o", str(out)], ["--num-envs"]),
+        (["sim", "tactical", "--scenario", "a2x-9v9"], ["unknown scenario"]),
+        (["sim", "tactical", "--from-log", str(tmp_path / "missing.mcap")], ["missing.mcap", "no such file"]),
+    ]
+    for args, words in cases:
+        code, _, err = run(capsys, *args)
+        assert_one_line_error(code, err, *words)
+    assert not out.exists()
+
+    other = tmp_path / "quad.mcap"
+    with FlightLogWriter(other, {"source": "sim"}):
+        pass
+    code, _, err = run(capsys, "sim", "tactical", "--from-log", str(other))
+    assert_one_line_error(code, err, "quad.mcap", "not a tactical log")
+
+
+def test_episode_missing_from_the_log_and_no_traceback_in_a_real_process(tactical_log: Path) -> None:
+    proc = subprocess.run([sys.executable, "-m", "mghdata.cli", "sim", "tactical", "--from-log", str(tactical_log),
+                           "--episode", "7"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip() == f"error: {tactical_log}: no episode 7 (the log has episodes 0..2)"
+
+
+def test_pettingzoo_env_renders_the_same_top_down_picture() -> None:
+    from mghdata.envs import tactical
+
+    env = tactical.parallel_env(scenario="a2g-3v2", render_mode="rgb_array", max_steps=5)
+    obs, _ = env.reset(seed=0)
+    first = env.render()
+    while env.agents:
+        obs, *_ = env.step(env.rule_actions())
+    last = env.render()
+    assert first.shape == last.shape == (480, 480, 3) and first.dtype == np.uint8
+    assert not np.array_equal(first, last)
+    assert tactical.parallel_env(scenario="a2g-3v2").render() is None
