@@ -23,6 +23,9 @@ from mghdata.log.schemas import (
     TOPIC_STATE,
 )
 
+QUAD_SOURCES = ("sim", "tello", "mavlink")
+"""Recording sources whose logs carry the quadcopter's camera, state, action and detection topics."""
+
 
 def validate(path: str | Path) -> list[str]:
     return validate_dataset(path) if Path(path).is_dir() else validate_log(path)
@@ -52,6 +55,12 @@ def validate_log(path: str | Path) -> list[str]:
         if not per_episode:
             return problems  # not one of our logs: readable end to end is all we ask
         problems.append(f"no {RECORDING_METADATA} metadata record")
+    if reader.recording().get("source", "sim") not in QUAD_SOURCES:
+        # Coverage and tactical logs have their own topics; the episode bracket is what they share.
+        for episode, names in sorted(events.items()):
+            if names[:1] != ["start"] or "end" not in names:
+                problems.append(f"episode {episode}: no start and end events (interrupted?)")
+        return problems
     for topic, what in ((TOPIC_CAMERA, "camera"), (TOPIC_STATE, "state"), (TOPIC_ACTION, "action")):
         if topic not in last_time:
             problems.append(f"no {what} topic {topic}")

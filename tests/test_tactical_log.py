@@ -214,6 +214,13 @@ def test_info_summarises_a_tactical_log(tactical_log: Path) -> None:
     assert summary["samples"] == 2 * sum(ep.end["steps"] for ep in episodes)
     assert sum(summary["outcomes"].values()) == EPISODES
     assert summary["recording"]["source"] == "tactical"
+    assert summary["recording"]["scenario"]
+
+
+def test_validate_checks_a_tactical_log_by_its_own_rules(tactical_log: Path) -> None:
+    from dataset_tools.validate import validate
+
+    assert validate(tactical_log) == []   # no quadcopter topics asked of it
 
 
 def _check_html(path: Path, frames: int) -> str:
