@@ -76,8 +76,8 @@ def record(
                                                 "simulator).")] = Source.sim,
     pilot: Annotated[str, typer.Option(help="sim: expert (scripted, human-like), random, keyboard or policy:RUN "
                                             "(a `train ddpg` run); coverage: policy:RUN, greedy, random or "
-                                            "static; tactical: rules (= expert, the rule-based F-16s) or "
-                                            "random.")] = "expert",
+                                            "static; tactical: rules (= expert, the rule-based F-16s), "
+                                            "random or policy:RUN (a `train bc`/`train ppo` run).")] = "expert",
     samples: Annotated[int | None, typer.Option(help="Stop after this many control steps (finishing the "
                                                      "episode).")] = None,
     episodes: Annotated[int | None, typer.Option(help="Stop after this many episodes.")] = None,
@@ -115,6 +115,9 @@ def record(
 
     `mghdata record --source tactical --scenario a2g-3v2 --pilot rules --episodes 200 --random-starts -o
     flights/cgf-a2g.mcap`
+
+    `mghdata record --source tactical --scenario a2g-3v2 --pilot policy:runs/ppo-a2g-bc --episodes 20 -o
+    flights/ppo.mcap`
     """
     if source == Source.coverage:
         _record_coverage(output, pilot, episodes or 1, seed, test_trace, overwrite)
@@ -218,8 +221,8 @@ def _record_tactical(output: Path, pilot: str, episodes: int, seed: int | None, 
 def sim_tactical(
     scenario: Annotated[str, typer.Option(help="A built-in scenario (a2a-3v3, a2g-3v3, a2g-3v2) or a scenario "
                                                "YAML file.")] = "a2a-3v3",
-    pilot: Annotated[str, typer.Option(help="Who flies the agents: rules (the rule-based F-16s) or "
-                                            "random.")] = "rules",
+    pilot: Annotated[str, typer.Option(help="Who flies the agents: rules (the rule-based F-16s), random or "
+                                            "policy:RUN (a `train bc`/`train ppo` run).")] = "rules",
     seed: Annotated[int | None, typer.Option(help="Seed: the same seed flies the same episode.")] = None,
     random_start: Annotated[bool, typer.Option("--random-start", help="Randomise the start.")] = False,
     max_steps: Annotated[int | None, typer.Option(help="Episode horizon in 1 s steps [default: the "
@@ -580,6 +583,97 @@ for _algo in _DISCRETE_HELP:
     train_app.command(_algo)(_discrete_command(_algo))
 
 
+@train_app.command("bc")
+def train_bc(
+    dataset: Annotated[Path, typer.Option(help="LeRobot dataset converted from a tactical log (rule-based F-16s).")],
+    output: Output,
+    heads: Annotated[str | None, typer.Option(help="four-worker (one head per tactical group, as the paper "
+                                                   "clones; default) or hybrid (one tactical head).")] = None,
+    epochs: Annotated[int | None, typer.Option(help="Passes over the training engagements [default: 30].")] = None,
+    val_fraction: Annotated[float | None, typer.Option(help="Engagements held out for validation "
+                                                             "[default: 0.1].")] = None,
+    seed: Annotated[int | None, typer.Option(help="Seed [default: 0].")] = None,
+    config: Annotated[Path | None, typer.Option(help="YAML file of BCConfig fields; flags override it.")] = None,
+    overwrite: Overwrite = False,
+) -> None:
+    """Behaviour-clone the rule-based CGF logs into the PPO actor (the start of `train ppo --init`).
+
+    Example: `mghdata train bc --dataset datasets/cgf-a2g --heads four-worker -o runs/bc-a2g`
+    """
+    from train.bc import BCConfig, train
+
+    flags = {"heads": heads, "epochs": epochs, "val_fraction": val_fraction, "seed": seed}
+    cfg = _build_config(BCConfig, config, flags, dataset=str(dataset), output=str(output))
+    run = train(cfg, overwrite=overwrite)
+    s = json.loads((run / "summary.json").read_text())
+    accuracy = ", ".join(f"{name} {s[f'val_head{i}_accuracy']:.1%}" for i, name in
+                         enumerate(["tactical"] if cfg.heads == "hybrid" else ["self", "fire", "message"])
+                         if f"val_head{i}_accuracy" in s)
+    typer.echo(f"{run}: {s['samples']} samples, best epoch {s['best_epoch']}; held-out accuracy {accuracy or 'n/a'}, "
+               f"manoeuvre MSE {s.get('val_manoeuvre_mse', float('nan')):.4f}")
+
+
+@train_app.command("ppo")
+def train_ppo(
+    output: Output,
+    scenario: Annotated[str | None, typer.Option(help="Tactical scenario: a2a-3v3, a2g-3v3, a2g-3v2 or a YAML "
+                                                      "file [default: a2g-3v2].")] = None,
+    env: Annotated[str | None, typer.Option(help="A gymnasium env with a Box action space instead (e.g. "
+                                                 "Pendulum-v1: the continuous part alone).")] = None,
+    algo: Annotated[str | None, typer.Option(help="hybrid (§4.2; default) or four-worker (§4.3).")] = None,
+    steps: Annotated[int | None, typer.Option(help="Agent-steps to train for [default: 200000].")] = None,
+    init: Annotated[Path | None, typer.Option(help="Start the actor from a `train bc` or `train ppo` run (of "
+                                                   "this scenario or another: transfer).")] = None,
+    workers: Annotated[int | None, typer.Option(help="Ray actors collecting rollouts [default: 1: no Ray].")] = None,
+    ray_address: Annotated[str | None, typer.Option(help="Join this Ray cluster (e.g. auto).")] = None,
+    num_envs: Annotated[int | None, typer.Option(help="Scenarios played at once, all workers together "
+                                                      "[default: 16].")] = None,
+    critic: Annotated[str | None, typer.Option(help="local (decentralised, the paper's; default) or central "
+                                                    "(global state + agent index).")] = None,
+    shared: Annotated[bool | None, typer.Option("--shared/--per-agent", help="One network for all agents "
+                                                "(parameter sharing; default) or one each.")] = None,
+    random_start: Annotated[bool | None, typer.Option("--random-start/--constant-start",
+                                                      help="Randomised starts [default: constant, as the paper's "
+                                                           "RL].")] = None,
+    seed: Annotated[int | None, typer.Option(help="Seed [default: 0].")] = None,
+    wandb: Annotated[bool | None, typer.Option("--wandb", help="Also log to Weights & Biases, offline, inside "
+                                                              "the run folder.")] = None,
+    config: Annotated[Path | None, typer.Option(help="YAML file of PPOConfig fields; flags override it.")] = None,
+    overwrite: Overwrite = False,
+    resume: Annotated[bool, typer.Option("--resume", help="Continue the run in OUTPUT from its last checkpoint "
+                                                          "(to --steps).")] = False,
+) -> None:
+    """Hybrid or four-worker PPO on a tactical scenario, from scratch or from a BC/PPO policy (--init).
+
+    Defaults are the paper's §5.2: an update every 4000 agent-steps, 50 epochs, policy lr 3e-4, value lr 1e-3,
+    std 0.3, horizon 250 per agent.
+
+    Examples:
+
+    `mghdata train ppo --scenario a2g-3v2 --algo four-worker --init runs/bc-a2g -o runs/ppo-a2g-bc`
+
+    `mghdata train ppo --scenario a2a-3v3 --algo hybrid --init runs/ppo-a2g -o runs/ppo-a2a-transfer`
+
+    `mghdata train ppo --scenario a2g-3v2 --workers 2 -o runs/ppo-a2g`
+    """
+    from train.ppo import PPOConfig, resume_config, train
+
+    if resume:
+        cfg = resume_config(output, steps)
+    else:
+        flags = {"scenario": scenario, "env": env, "algo": algo, "steps": steps, "init": str(init) if init else None,
+                 "workers": workers, "ray_address": ray_address, "num_envs": num_envs, "critic": critic,
+                 "shared": shared, "random_start": random_start, "seed": seed, "wandb": wandb}
+        fixed = {"scenario": None} if env and not scenario else {}
+        cfg = _build_config(PPOConfig, config, flags, output=str(output), **fixed)
+    run = train(cfg, overwrite=overwrite, resume=resume)
+    s = json.loads((run / "summary.json").read_text())
+    figures = (f"enemy hit {s['final_enemy_hit']:.0f}, own hit {s['final_own_hit']:.0f}, win rate "
+               f"{s['final_win_rate']:.0%}" if "final_enemy_hit" in s else f"return {s.get('final_return', 0):.1f}")
+    typer.echo(f"{run}: {s['steps']} agent-steps in {s['wall_time_s']:.0f} s ({s['agent_steps_per_s']:,.0f}/s); "
+               f"last {cfg.smoothing} episodes: {figures}")
+
+
 @eval_app.command("policy")
 def eval_policy_command(
     run: Annotated[Path, typer.Argument(help="A `train ddpg` run folder or policy .safetensors file.")],
@@ -657,6 +751,35 @@ def eval_coverage_command(
         typer.echo(f"{row['algorithm']:>8}: median SINR {row['median_sinr_db']:6.2f} ± "
                    f"{row['median_sinr_db_std']:.2f} dB, outage {row['outage_share']:.0%} ({row['seeds']} seeds)")
     typer.echo(f"-> {output / 'report.html'}")
+
+
+@eval_app.command("tactical")
+def eval_tactical_command(
+    runs: Annotated[list[Path], typer.Argument(help="`train bc` / `train ppo` run folders.")],
+    output: Output = Path("reports/cgf"),
+    episodes: Annotated[int, typer.Option(help="Held-out engagements per run and baseline.")] = 100,
+    deterministic: Annotated[bool, typer.Option("--deterministic", help="Fly mean manoeuvres and the most "
+                                                                        "likely tactical actions.")] = False,
+    smoothing: Annotated[int, typer.Option(help="Episodes in the training curves' moving average.")] = 20,
+    overwrite: Overwrite = False,
+) -> None:
+    """Fly BC and PPO runs against the rule-based F-16s' figures; curves as the paper's Figures 5-8.
+
+    Example: `mghdata eval tactical runs/ppo-a2g-bc runs/ppo-a2g runs/bc-a2g -o reports/cgf`
+    """
+    from eval.tactical import eval_tactical
+
+    if episodes < 1 or smoothing < 1:
+        raise BadArgumentError("--episodes and --smoothing must be at least 1")
+    metrics = eval_tactical(runs, output, episodes, smoothing=smoothing, deterministic=deterministic,
+                            overwrite=overwrite)
+    for scenario, base in metrics["baselines"].items():
+        typer.echo(f"{scenario}: rules enemy hit {base['rules']['enemy_hit']:.0f}, random "
+                   f"{base['random']['enemy_hit']:.0f}")
+    for r in metrics["runs"]:
+        typer.echo(f"{r['run']} ({r['stage']}, {r['scenario']}): enemy hit {r['enemy_hit']:.0f} ± "
+                   f"{r['enemy_hit_std']:.0f}, own hit {r['own_hit']:.0f}, win rate {r['win_rate']:.0%}")
+    typer.echo(f"-> {Path(output) / 'report.html'}")
 
 
 @eval_app.command("homography")

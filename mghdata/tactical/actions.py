@@ -111,6 +111,12 @@ class TacticalLayout:
             parts = [self_mask, ones, fire, ones, msg_mask]
         return np.concatenate(parts, -1).astype(np.int8)
 
+    def single_mask(self, groups_mask: np.ndarray) -> np.ndarray:
+        """A ``groups`` flat mask -> the ``single`` one (the groups' "none" entries dropped; self's 0 is the no-op)."""
+        a, b, _ = self.group_sizes
+        m = np.asarray(groups_mask)
+        return np.concatenate([m[..., :a], m[..., a + 1:a + b], m[..., a + b + 1:]], -1)
+
     def split_mask(self, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """A ``groups`` flat mask -> the three per-group masks (as int8, for MultiDiscrete sampling)."""
         a, b, _ = self.group_sizes

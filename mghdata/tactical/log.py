@@ -66,14 +66,27 @@ TacticalPilot = Callable[[np.ndarray, np.ndarray, TacticalVecEnv], tuple[np.ndar
 
 
 def tactical_pilot(name: str, seed: int | None = None) -> TacticalPilot:
-    """``rules`` (alias ``expert``: the scenario's rule-based F-16s) or ``random`` (uniform, masked)."""
+    """``rules`` (alias ``expert``: the scenario's rule-based F-16s), ``random`` (uniform, masked) or
+    ``policy:RUN`` (a ``train bc`` / ``train ppo`` run, sampling its actions as in training)."""
     name = {"expert": "rules"}.get(name, name)
     if name == "rules":
         return lambda obs, mask, env: env.rule_actions()
     if name == "random":
         rng = np.random.default_rng(None if seed is None else seed + 1)
         return lambda obs, mask, env: env.random_actions(rng, mask)
-    raise BadArgumentError(f"--pilot {name!r}: tactical pilots are {', '.join(TACTICAL_PILOTS)}")
+    if name.startswith("policy:"):
+        from train.tactical_policy import TacticalPolicyPilot, load_policy
+
+        model, _ = load_policy(name.removeprefix("policy:"))   # a bad run fails before anything is recorded
+        flyers: list[TacticalPolicyPilot] = []
+
+        def fly(obs: np.ndarray, mask: np.ndarray, env: TacticalVecEnv) -> tuple[np.ndarray, np.ndarray]:
+            if not flyers:
+                flyers.append(TacticalPolicyPilot(model, env.layout, seed=seed or 0))
+            return flyers[0](obs, mask)
+
+        return fly
+    raise BadArgumentError(f"--pilot {name!r}: tactical pilots are {', '.join(TACTICAL_PILOTS)} or policy:RUN")
 
 
 # --- what an episode is, in message bodies -------------------------------------------------------------

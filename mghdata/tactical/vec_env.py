@@ -4,7 +4,9 @@ The agents are the scenario's intelligent entities (the F-16s); every other enti
 rule-based behaviour. Arrays are (B, A, ...) for B scenarios and A agents. With ``autoreset`` (the
 default) a finished scenario starts again inside the same ``step``: the returned observation is
 the new episode's first, and ``info`` carries the finished episode's totals where
-``info["episode_done"]`` is true (the Stable-Baselines3 vector-env convention).
+``info["episode_done"]`` is true (the Stable-Baselines3 vector-env convention), and the finished
+episodes' last observation, mask and global state in ``final_observation`` / ``final_mask`` /
+``final_state`` (for bootstrapping a value at the horizon).
 
 Rewards, per agent and step (:func:`hit_rewards`):
 
@@ -173,6 +175,7 @@ class TacticalVecEnv:
             info.update(self._episode_info(done, terminated))
         if self.autoreset and done.any():
             info["final_observation"], info["final_mask"] = self.observe()
+            info["final_state"] = self.state()
             self.reset_where(done)
         obs, mask = self.observe()
         return obs, mask, own + enemy, terminated, truncated, info
