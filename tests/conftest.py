@@ -56,3 +56,17 @@ def gan_run(quad_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Pat
     out = tmp_path_factory.mktemp("runs") / "gan"
     return train(GanConfig(dataset=str(quad_dataset), output=str(out), epochs=12, batch_size=16, width=16,
                            eval_pairs=32, seed=0), progress=False)
+
+
+@pytest.fixture(scope="session")
+def cgf_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """40 a2g-3v2 engagements of the rule-based F-16 from random starts, as the BC view (LeRobot)."""
+    from mghdata.lerobot_bridge import tactical_to_lerobot
+    from mghdata.tactical.log import record_tactical
+
+    log = tmp_path_factory.mktemp("logs") / "cgf-a2g.mcap"
+    record_tactical("a2g-3v2", log, 40, "rules", seed=11, random_start=True, num_envs=20, image_every=0,
+                    progress=False)
+    out = tmp_path_factory.mktemp("datasets") / "cgf-a2g"
+    tactical_to_lerobot(log, out, progress=False)
+    return out

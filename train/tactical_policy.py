@@ -270,8 +270,9 @@ def transfer_state(source: TacticalActorCritic, target: TacticalActorCritic) -> 
     of friends), the first layer of each actor takes the source's columns for the inputs both
     have (``own.*``, ``other{k}.*``) and zeros for new ones, and each tactical head's output layer
     takes the source's rows for the actions both have (``fire_ir@enemy0``...), so the target
-    starts acting as the source on what they share. Critics are copied only when their shapes
-    agree (PPO warms the critic up anyway). Returns what could not be copied.
+    starts acting as the source on what they share. Local critics (on the observation) map like
+    the actors; a centralised critic is copied only when its shape agrees (PPO warms the critic up
+    anyway). Returns the names of what could not be copied.
     """
     s_spec, t_spec = source.spec, target.spec
     if s_spec.hidden != t_spec.hidden or len(s_spec.tactical_sizes) != len(t_spec.tactical_sizes):
@@ -282,6 +283,7 @@ def transfer_state(source: TacticalActorCritic, target: TacticalActorCritic) -> 
         raise BadInputError("cannot start a shared policy from one with a network per agent", "--init")
     src_cols = {n: i for i, n in enumerate(s_spec.obs_names)}
     col_map = [(j, src_cols[n]) for j, n in enumerate(t_spec.obs_names) if n in src_cols]
+    local_critics = s_spec.critic_size == s_spec.obs_size and t_spec.critic_size == t_spec.obs_size
     skipped: list[str] = []
     with torch.no_grad():
         for a, t_net in enumerate(target.nets):
@@ -293,9 +295,9 @@ def transfer_state(source: TacticalActorCritic, target: TacticalActorCritic) -> 
                 s = s_params[name]
                 if s.shape == t.shape:
                     t.copy_(s)
-                elif name.startswith("critics."):
+                elif name.startswith("critics.") and not local_critics:
                     skipped.append(name)
-                elif name.split(".")[-2:] == ["1", "weight"]:   # an actor's first Linear (after Flatten)
+                elif name.split(".")[-2:] == ["1", "weight"]:   # a net's first Linear (after Flatten)
                     t.zero_()
                     for j, i in col_map:
                         t[:, j] = s[:, i]
