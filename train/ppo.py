@@ -14,8 +14,9 @@ Defaults are the paper's §5.2 (horizon 250 per agent, an update every 4,000 ste
 
 ``init`` starts from a BC or PPO policy (of this scenario, or another: see
 :func:`~train.tactical_policy.transfer_state`); the critic then trains alone for
-``critic_warmup`` updates so the first actor steps follow a critic that knows the policy
-(otherwise the first advantages are noise and wipe out what BC learned, §5.4).
+``critic_warmup`` updates (3) so the first actor steps follow a critic that knows the policy
+(otherwise the first advantages are noise and wipe out what BC learned, §5.4), and there is no
+entropy bonus unless asked for.
 """
 
 from __future__ import annotations
@@ -76,8 +77,9 @@ class PPOConfig:
     clip: float = 0.2
     target_kl: float | None = 0.05
     """Stop an update's epochs early once the approximate KL exceeds this (None: never)."""
-    entropy_coef: float = 0.01
-    """On the tactical heads (the manoeuvre's std is fixed)."""
+    entropy_coef: float | None = None
+    """Entropy bonus on the tactical heads (the manoeuvre's std is fixed). None: 0.01 from scratch, 0 with
+    ``init`` (the bonus flattens the peaked heads BC learned faster than the rewards sharpen them)."""
     max_grad_norm: float = 0.5
     reward_scale: float = 0.01
     hidden: tuple[int, ...] = (64, 64)
@@ -94,7 +96,7 @@ class PPOConfig:
     init: str | None = None
     """A BC or PPO run (or policy file) to start the actor from."""
     critic_warmup: int | None = None
-    """Updates that train only the critic first (None: 10 with ``init``, else 0)."""
+    """Updates that train only the critic first (None: 3 with ``init``, else 0)."""
     checkpoint_every: int = 10
     """Updates between checkpoints."""
     seed: int = 0
@@ -123,7 +125,11 @@ class PPOConfig:
 
     @property
     def warmup_updates(self) -> int:
-        return (10 if self.init else 0) if self.critic_warmup is None else self.critic_warmup
+        return (3 if self.init else 0) if self.critic_warmup is None else self.critic_warmup
+
+    @property
+    def entropy(self) -> float:
+        return (0.0 if self.init else 0.01) if self.entropy_coef is None else self.entropy_coef
 
 
 def make_batch_env(cfg: PPOConfig, num_envs: int) -> BatchEnv:
@@ -179,7 +185,7 @@ def ppo_update(model: TacticalActorCritic, optimiser: torch.optim.Optimizer, r: 
             value = model.values(critic[mb])
             value_loss = 0.5 * ((value - ret_t[mb]) ** 2).mean()
             entropy = heads.entropy()[:, 1:].sum(-1).mean() if heads.logits else torch.zeros(())
-            policy_loss = surrogate.sum() - cfg.entropy_coef * entropy
+            policy_loss = surrogate.sum() - cfg.entropy * entropy
             loss = value_loss + (policy_loss if train_actor else 0.0)
             optimiser.zero_grad()
             loss.backward()

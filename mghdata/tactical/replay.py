@@ -42,7 +42,7 @@ class Engagement:
 
 def simulate(scenario: str | Path | Scenario = "a2a-3v3", pilot: str = "rules", seed: int | None = None,
              random_start: bool = False, max_steps: int | None = None) -> Engagement:
-    """Fly one episode (the rule-based expert or a random masked policy flies the agents)."""
+    """Fly one episode; ``pilot`` as for recording (rules, random or policy:RUN)."""
     env = make_env(scenario, 1, random_start, max_steps)
     runner = TacticalRunner(env, make_pilot(pilot, seed), seed)
     episode = next(runner.run(1))
