@@ -56,19 +56,20 @@ def run_info(run: Path) -> dict:
 
 
 def training_curve(run: Path, smoothing: int) -> dict[str, list[float]]:
-    """Per-episode enemy hit / own hit from ``metrics.jsonl``, moving-averaged over ``smoothing`` episodes."""
+    """Enemy hit / own hit from ``metrics.jsonl``, moving-averaged over ``smoothing`` episodes, at each update."""
     path = run / "metrics.jsonl"
     rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
     rows = [r for r in rows if "enemy_hit" in r]
     if not rows:
         return {}
     steps = np.array([r["steps"] for r in rows], float)
-    out = {"steps": steps.tolist()}
+    last = np.r_[np.flatnonzero(np.diff(steps)), len(steps) - 1]    # one point per update: its last episode
+    out = {"steps": steps[last].tolist()}
     for key in ("enemy_hit", "own_hit"):
         x = np.array([r[key] for r in rows], float)
         c = np.cumsum(np.insert(x, 0, 0.0))
         k = np.minimum(np.arange(1, len(x) + 1), smoothing)
-        out[key] = ((c[1:] - c[np.arange(1, len(x) + 1) - k]) / k).tolist()
+        out[key] = ((c[1:] - c[np.arange(1, len(x) + 1) - k]) / k)[last].tolist()
     return out
 
 

@@ -117,3 +117,15 @@ def test_cgf_commands_fail_in_one_line(args: list[str], message: str, tmp_path: 
     assert done.returncode == 1
     assert message in done.stderr and "Traceback" not in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
+
+
+def test_training_curves_are_smoothed_per_update_and_read_at_equal_steps(tmp_path: Path) -> None:
+    from eval.tactical import at_steps, training_curve
+
+    rows = [(1000, 0, -500), (1000, 200, 0), (2000, 400, 0)]
+    (tmp_path / "metrics.jsonl").write_text("".join(
+        json.dumps({"steps": s, "enemy_hit": e, "own_hit": o}) + "\n" for s, e, o in rows))
+    curve = training_curve(tmp_path, smoothing=2)
+    assert curve == {"steps": [1000.0, 2000.0], "enemy_hit": [100.0, 300.0], "own_hit": [-250.0, 0.0]}
+    assert at_steps(curve, [1000, 2000, 3000]) == {"enemy_hit@1K": 100.0, "enemy_hit@2K": 300.0,
+                                                   "enemy_hit@3K": None}

@@ -56,3 +56,26 @@ def test_mgh_learns_the_flight_task_from_expert_data(tmp_path: Path) -> None:
     before = fly_policy(untrained, 20)["success_rate"]
     after = fly_policy(GoalPolicy.load(run), 20)["success_rate"]
     assert after >= before + 0.3, (before, after)
+
+
+@pytest.mark.slow
+def test_ppo_from_bc_beats_bc_and_ppo_from_scratch_on_air_to_ground(cgf_dataset: Path, tmp_path: Path) -> None:
+    """BC on 40 rule-based engagements, then 60K agent-steps of four-worker PPO from it, beats the BC
+    policy and PPO from scratch on 100 held-out a2g-3v2 engagements."""
+    from eval.tactical import fly
+    from mghdata.tactical.vec_env import TacticalVecEnv
+    from train.bc import BCConfig
+    from train.bc import train as train_bc
+    from train.ppo import PPOConfig
+    from train.ppo import train as train_ppo
+    from train.tactical_policy import TacticalPolicyPilot
+
+    bc = train_bc(BCConfig(dataset=str(cgf_dataset), output=str(tmp_path / "bc"), batch_size=128), progress=False)
+    runs = {"bc+rl": train_ppo(PPOConfig(output=str(tmp_path / "bc-rl"), scenario="a2g-3v2", algo="four-worker",
+                                         init=str(bc), steps=60_000), progress=False),
+            "rl": train_ppo(PPOConfig(output=str(tmp_path / "rl"), scenario="a2g-3v2", algo="four-worker",
+                                      steps=60_000), progress=False), "bc": bc}
+    layout = TacticalVecEnv("a2g-3v2", 1, layout="groups").layout
+    hit = {k: fly("a2g-3v2", TacticalPolicyPilot.load(run, layout), 100)["enemy_hit"] for k, run in runs.items()}
+    assert hit["bc+rl"] > hit["bc"] + 30, hit
+    assert hit["bc+rl"] > hit["rl"] + 150, hit

@@ -25,7 +25,7 @@ import json
 import math
 import time
 from collections import deque
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from functools import partial
 from pathlib import Path
 
@@ -41,6 +41,7 @@ from train.provenance import git_revision
 from train.rollouts import Collectors, Rollout
 from train.tactical_policy import (
     ALGOS,
+    WORKERS,
     TacticalActorCritic,
     load_policy,
     save_policy,
@@ -105,7 +106,6 @@ class PPOConfig:
     """Also log to Weights & Biases in offline mode (inside the run folder)."""
     smoothing: int = 20
     """Episodes in the moving average shown in the progress bar and the summary."""
-    extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.hidden = tuple(int(h) for h in self.hidden)
@@ -213,11 +213,9 @@ def ppo_update(model: TacticalActorCritic, optimiser: torch.optim.Optimizer, r: 
 
 def _head_names(model: TacticalActorCritic) -> list[str]:
     n = model.spec.n_heads
-    if n == 1:
-        return ["manoeuvre"]
-    if n == 2:
-        return ["manoeuvre", "tactical"]
-    return ["manoeuvre", "self-sensor", "fire-sensor", "message"][:n]
+    if n == len(WORKERS):
+        return list(WORKERS)
+    return ["manoeuvre", *("tactical" if n == 2 else f"tactical{i}" for i in range(n - 1))]
 
 
 def make_optimiser(model: TacticalActorCritic, cfg: PPOConfig) -> torch.optim.Optimizer:
