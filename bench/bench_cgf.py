@@ -6,8 +6,8 @@ Steps (each skipped when its output is already in ``--work``, so a cut run resum
   2. behaviour-clone it with the four-worker heads (the paper clones with four-worker PPO);
   3. train PPO for ``--steps`` agent-steps from constant starts: BC+RL (four-worker from the BC
      policy), RL-only four-worker and RL-only hybrid (both from scratch);
-  4. with ``--transfer`` (Figure 7): hybrid PPO on a2a-3v3 from scratch and from the a2g RL-only
-     hybrid policy (inputs and actions mapped by name);
+  4. with ``--transfer`` (Figure 7): four-worker PPO on a2a-3v3 from scratch and from the a2g
+     BC+RL policy (inputs and actions mapped by name; the paper: 913/1000 after 700K);
   5. ``eval tactical`` on all of them and the BC policy: held-out engagements, training curves.
 
 Paper, 3-2 air-to-ground: RL-only 513/600 enemy hit after 140K steps; BC starts at 400 and BC+RL
@@ -70,11 +70,11 @@ def main() -> None:
             "rl hybrid": PPOConfig(output=str(work / "ppo-a2g-hybrid"), scenario=SCENARIO, algo="hybrid",
                                    steps=args.steps, seed=args.seed)}
     if args.transfer:
-        runs["a2a rl hybrid"] = PPOConfig(output=str(work / "ppo-a2a"), scenario="a2a-3v3", algo="hybrid",
-                                          steps=args.steps, seed=args.seed)
-        runs["a2a transfer from a2g"] = PPOConfig(output=str(work / "ppo-a2a-transfer"), scenario="a2a-3v3",
-                                                  algo="hybrid", init=runs["rl hybrid"].output, steps=args.steps,
-                                                  seed=args.seed)
+        runs["a2a rl four-worker"] = PPOConfig(output=str(work / "ppo-a2a"), scenario="a2a-3v3",
+                                               algo="four-worker", steps=args.steps, seed=args.seed)
+        runs["a2a from a2g bc+rl"] = PPOConfig(output=str(work / "ppo-a2a-transfer"), scenario="a2a-3v3",
+                                               algo="four-worker", init=runs["bc+rl four-worker"].output,
+                                               steps=args.steps, seed=args.seed)
     for label, cfg in runs.items():
         if not (Path(cfg.output) / "summary.json").exists() or \
                 json.loads((Path(cfg.output) / "summary.json").read_text())["steps"] < args.steps:

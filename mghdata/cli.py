@@ -273,21 +273,35 @@ def info(path: Annotated[Path, typer.Argument(help="An MCAP file or a LeRobot da
 
 @app.command()
 def convert(
-    path: Annotated[Path, typer.Argument(help="An MCAP flight log, or a LeRobot dataset folder.")],
+    path: Annotated[Path, typer.Argument(help="An MCAP flight log, a LeRobot dataset folder, or a MAVLink "
+                                              "telemetry log (.tlog).")],
     output: Output,
     to: Annotated[Format, typer.Option(help="Target format.")],
     image_size: Annotated[int, typer.Option(help="Training image size (square), MCAP -> LeRobot.")] = 64,
     episodes: Annotated[str | None, typer.Option(help="Only these episodes, e.g. 1,2 (LeRobot -> MCAP).")] = None,
     overwrite: Overwrite = False,
 ) -> None:
-    """Convert a flight log to a LeRobot dataset, or a LeRobot dataset (any) back to MCAP.
+    """Convert a flight log to a LeRobot dataset, a LeRobot dataset (any) back to MCAP, or a MAVLink .tlog to MCAP.
 
     Examples:
 
     `mghdata convert flights/room.mcap --to lerobot --image-size 64 -o datasets/room`
 
     `mghdata convert datasets/room --to mcap -o back.mcap`
+
+    `mghdata convert flight.tlog --to mcap -o flights/flight.mcap`
     """
+    if path.suffix.lower() == ".tlog":
+        from mghdata.log.tlog import import_tlog
+
+        if to is not Format.mcap:
+            raise BadArgumentError(f"{path}: a .tlog converts --to mcap")
+        tlog = import_tlog(path, output, overwrite=overwrite)
+        cut = ", ends mid-record" if tlog.truncated else ""
+        typer.echo(f"{tlog.messages:,} MAVLink messages of {len(tlog.counts)} types, {tlog.poses:,} poses, "
+                   f"{tlog.events} events, {tlog.duration_s:.0f} s; {tlog.skipped_bytes:,} bytes skipped{cut} "
+                   f"-> {tlog.path}")
+        return
     from mghdata.lerobot_bridge import lerobot_to_mcap, mcap_to_lerobot
 
     if to is Format.lerobot:

@@ -16,6 +16,7 @@ import termios
 import time
 import tty
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 
 import numpy as np
 
@@ -109,19 +110,24 @@ class ExpertPilot(Pilot):
 
 
 class KeyboardPilot(Pilot):
-    """A person at a terminal: W/S pitch, A/D roll, R/F throttle, Q/E yaw, space hovers.
+    """A person at a terminal: W/S pitch, A/D roll, R/F throttle, Q/E yaw, space hovers, L lands.
 
     Terminals report key presses but not releases, so a press holds its stick for
-    ``hold`` seconds; pressing again keeps it held. Ctrl-C stops the recording.
+    ``hold`` seconds; pressing again keeps it held. Ctrl-C stops the recording. L is
+    the emergency key: it calls ``on_emergency`` (a safety guard's ``emergency_land``)
+    and hovers.
     """
 
     name = "keyboard"
     KEYS = {"w": (1, 1), "s": (1, -1), "d": (0, 1), "a": (0, -1),
             "r": (2, 1), "f": (2, -1), "e": (3, 1), "q": (3, -1)}
+    EMERGENCY_KEY = "l"
 
-    def __init__(self, fd: int | None = None, level: float = 0.5, hold: float = 0.4) -> None:
+    def __init__(self, fd: int | None = None, level: float = 0.5, hold: float = 0.4,
+                 on_emergency: Callable[[], object] | None = None) -> None:
         self.fd = sys.stdin.fileno() if fd is None else fd
         self.level, self.hold = level, hold
+        self.on_emergency = on_emergency
         self._saved = None
         if os.isatty(self.fd):
             self._saved = termios.tcgetattr(self.fd)
@@ -145,6 +151,10 @@ class KeyboardPilot(Pilot):
         for key in self._read_keys():
             if key == " ":
                 self._until[:] = 0
+            elif key == self.EMERGENCY_KEY:
+                self._until[:] = 0
+                if self.on_emergency is not None:
+                    self.on_emergency()
             elif key in self.KEYS:
                 axis, sign = self.KEYS[key]
                 self._sticks[axis] = sign * self.level

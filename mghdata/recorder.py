@@ -5,6 +5,9 @@ the pose, the target label of the latest frame, and the pilot's action. One
 *sample* is one control step (observation, action, next observation), the unit
 of the paper's 2K/5K/8K/10K datasets. Ctrl-C and SIGTERM stop after the tick in progress
 and close the file cleanly; the episode in progress ends with outcome ``interrupted``.
+Behind a safety guard, its events go to ``/safety/events``; an episode it lands ends
+with outcome ``safety``, a grounding ends the recording, and Ctrl-C lands the
+vehicle before the file is closed.
 """
 
 from __future__ import annotations
@@ -22,11 +25,12 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from mghdata import __version__
 from mghdata.errors import BadArgumentError
 from mghdata.log.reader import decode_image
-from mghdata.log.schemas import TOPIC_ACTION, TOPIC_DETECTION, TOPIC_EPISODE, TOPIC_STATE
+from mghdata.log.schemas import TOPIC_ACTION, TOPIC_DETECTION, TOPIC_EPISODE, TOPIC_SAFETY_EVENTS, TOPIC_STATE
 from mghdata.log.writer import FlightLogWriter, encode_image
 from mghdata.pilots import Pilot
 from mghdata.target import DESIRED_GOAL, TargetDetector, TargetLabel, goal_reached
 from mghdata.vehicles.base import ACTION_NAMES, STATE_NAMES, Observation, Vehicle
+from mghdata.vehicles.guard import SAFETY_EVENTS_KEY, SafetyGuard
 
 
 @dataclass(frozen=True)
@@ -105,6 +109,7 @@ class Recorder:
         The label is detected on the frame as logged (decoded from its JPEG), so
         ``dataset relabel`` reproduces every label of a recording exactly.
         """
+        self.safety_events(obs.extras.pop(SAFETY_EVENTS_KEY, []), episode, step)
         for frame in obs.frames:
             self._latest_jpeg = encode_image(frame.image, quality=self.log.jpeg_quality)
             self.log.write_image(frame.timestamp_ns, self._latest_jpeg)
@@ -137,6 +142,13 @@ class Recorder:
     def episode_event(self, t: int, episode: int, event: str, **fields: object) -> None:
         self.log.write_json(TOPIC_EPISODE, t, {"episode": episode, "event": event, **fields})
 
+    def safety_events(self, events: list[dict], episode: int, step: int | None = None) -> None:
+        """Log the safety guard's events, each at its own time."""
+        tick = {"episode": episode} if step is None else {"episode": episode, "step": step}
+        for event in events:
+            self.log.write_json(TOPIC_SAFETY_EVENTS, event["time_ns"],
+                                {**tick, "event": event["event"], "detail": event["detail"]})
+
 
 def _f32(values: list[float]) -> list[float]:
     return np.asarray(values, np.float32).tolist()
@@ -156,6 +168,7 @@ def record(vehicle: Vehicle, pilot: Pilot, path: str | Path, budget: RecordBudge
            seed: int | None = None, source: str = "sim", progress: bool = True) -> RecordSummary:
     """Fly episodes until the budget is spent; always leaves a finished MCAP at ``path``."""
     summary = RecordSummary(Path(path))
+    guard = vehicle if isinstance(vehicle, SafetyGuard) else None
     meta = recording_metadata(vehicle, pilot, source, seed, budget)
     with FlightLogWriter(path, meta) as log, StopRequest() as stop, _progress(budget, progress) as bar:
         recorder = Recorder(log)
@@ -163,7 +176,7 @@ def record(vehicle: Vehicle, pilot: Pilot, path: str | Path, budget: RecordBudge
         episode = t = 0
         in_progress = False
         try:
-            while not _spent(budget, summary, start_ns, t) and not stop.requested:
+            while not (_spent(budget, summary, start_ns, t) or stop.requested or (guard and guard.grounded_by)):
                 episode_seed = None if seed is None else seed * 1_000_003 + episode
                 pilot.reset(episode_seed)
                 obs = vehicle.start_episode(episode_seed)
@@ -183,8 +196,9 @@ def record(vehicle: Vehicle, pilot: Pilot, path: str | Path, budget: RecordBudge
                     success = recorder.observation(obs, episode, step + 1)
                     summary.samples += 1
                     bar.advance(budget, samples=1, seconds=(t - start_ns) / 1e9)
-                    if success or obs.collided:
-                        outcome = "success" if success else "collision"
+                    landed = guard is not None and guard.landed_by is not None
+                    if success or obs.collided or landed:
+                        outcome = "success" if success else "collision" if obs.collided else "safety"
                         break
                     if stop.requested:
                         outcome = "interrupted"
@@ -205,6 +219,9 @@ def record(vehicle: Vehicle, pilot: Pilot, path: str | Path, budget: RecordBudge
                 summary.episodes += 1
         finally:
             pilot.close()
+        if summary.interrupted and guard is not None:
+            guard.emergency_land("interrupted")
+            recorder.safety_events(guard.take_events(), max(summary.episodes - 1, 0))
     return summary
 
 

@@ -61,7 +61,7 @@ def test_mgh_learns_the_flight_task_from_expert_data(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_ppo_from_bc_beats_bc_and_ppo_from_scratch_on_air_to_ground(cgf_dataset: Path, tmp_path: Path) -> None:
     """BC on 40 rule-based engagements, then 60K agent-steps of four-worker PPO from it, beats the BC
-    policy and PPO from scratch on 100 held-out a2g-3v2 engagements."""
+    policy and PPO from scratch on 100 held-out a2g-3v2 engagements (3 min 20 s on 2 cores)."""
     from eval.tactical import fly
     from mghdata.tactical.vec_env import TacticalVecEnv
     from train.bc import BCConfig

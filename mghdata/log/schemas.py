@@ -13,6 +13,7 @@ TOPIC_STATE = "/vehicle/state"
 TOPIC_ACTION = "/pilot/action"
 TOPIC_DETECTION = "/target/detection"
 TOPIC_EPISODE = "/episode"
+TOPIC_SAFETY_EVENTS = "/safety/events"
 TOPIC_COVERAGE = "/coverage/state"
 TOPIC_COVERAGE_IMAGE = "/coverage/image"
 TOPIC_TACTICAL_ENTITIES = "/tactical/entities"
@@ -74,9 +75,10 @@ JSON_SCHEMAS: dict[str, dict] = {
         "properties": {
             "episode": {"type": "integer"},
             "event": {"enum": ["start", "end"]},
-            "outcome": {"enum": ["success", "collision", "timeout", "interrupted", "win", "draw", "loss"],
-                        "description": "quadcopter: success, collision; tactical: win, draw, loss (paper 001 "
-                                       "§5.2); any: timeout (horizon), interrupted (Ctrl-C)"},
+            "outcome": {"enum": ["success", "collision", "timeout", "interrupted", "safety", "win", "draw", "loss"],
+                        "description": "quadcopter: success, collision, safety (the safety guard landed it, see "
+                                       "/safety/events); tactical: win, draw, loss (paper 001 §5.2); any: timeout "
+                                       "(horizon), interrupted (Ctrl-C)"},
             "steps": {"type": "integer"},
             "seed": {"type": ["integer", "null"]},
             "scenario": {"type": "string", "description": "tactical: the scenario's name"},
@@ -87,6 +89,21 @@ JSON_SCHEMAS: dict[str, dict] = {
             "agents_destroyed": {"type": "integer"},
         },
         "required": ["episode", "event"],
+    },
+    "mghdata.SafetyEvent": {
+        "title": "mghdata.SafetyEvent",
+        "description": "A safety guard trigger: geofence, battery or emergency_land (the vehicle landed), watchdog "
+                       "(no fresh command: hover), or a limit that started acting (action_limit, speed_limit, "
+                       "rate_limit). The episode and step are those of the observation it came with.",
+        "type": "object",
+        "properties": {
+            **_tick,
+            "event": {"enum": ["geofence", "watchdog", "battery", "emergency_land", "action_limit", "speed_limit",
+                               "rate_limit"]},
+            "detail": {"type": "object", "description": "what tripped it (SI units) and the response: hover, land "
+                                                        "or limit"},
+        },
+        "required": ["event", "detail"],
     },
     "mghdata.CoverageState": {
         "title": "mghdata.CoverageState",
@@ -201,6 +218,7 @@ TOPIC_SCHEMAS = {
     TOPIC_ACTION: "mghdata.Action",
     TOPIC_DETECTION: "mghdata.TargetDetection",
     TOPIC_EPISODE: "mghdata.Episode",
+    TOPIC_SAFETY_EVENTS: "mghdata.SafetyEvent",
     TOPIC_COVERAGE: "mghdata.CoverageState",
     TOPIC_TACTICAL_ENTITIES: "mghdata.TacticalEntities",
     TOPIC_TACTICAL_OBSERVATION: "mghdata.TacticalObservation",
