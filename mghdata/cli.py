@@ -28,6 +28,9 @@ eval_app = typer.Typer(no_args_is_help=True, help="Evaluations; each writes repo
 app.add_typer(eval_app, name="eval")
 sim_app = typer.Typer(no_args_is_help=True, help="Run a simulator directly and watch it.")
 app.add_typer(sim_app, name="sim")
+emulate_app = typer.Typer(no_args_is_help=True, help="A real vehicle's wire protocol on this machine, flown by the "
+                                                     "simulator.")
+app.add_typer(emulate_app, name="emulate")
 
 Overwrite = Annotated[bool, typer.Option("--overwrite", help="Replace an existing output.")]
 Output = Annotated[Path, typer.Option("-o", "--output", help="Output path.")]
@@ -37,6 +40,7 @@ class Source(StrEnum):
     sim = "sim"
     coverage = "coverage"
     tactical = "tactical"
+    tello = "tello"
 
 
 class Format(StrEnum):
@@ -72,8 +76,9 @@ def record(
     ctx: typer.Context,
     output: Output,
     source: Annotated[Source, typer.Option(help="What flies: sim (the QuadRoom quadcopter), coverage (UAV "
-                                                "base stations) or tactical (the air-combat CGF "
-                                                "simulator).")] = Source.sim,
+                                                "base stations), tactical (the air-combat CGF "
+                                                "simulator) or tello (a Tello / RoboMaster TT over "
+                                                "its SDK, behind the safety guard).")] = Source.sim,
     pilot: Annotated[str, typer.Option(help="sim: expert (scripted, human-like), random, keyboard or policy:RUN "
                                             "(a `train ddpg` run); coverage: policy:RUN, greedy, random or "
                                             "static; tactical: rules (= expert, the rule-based F-16s), "
@@ -101,6 +106,8 @@ def record(
     num_envs: Annotated[int, typer.Option(help="tactical: episodes flown at once (vectorised).")] = 16,
     image_every: Annotated[int, typer.Option(help="tactical: a top-down picture every N steps on "
                                                   "/tactical/image (0: none, ~5x faster).")] = 1,
+    tello_host: Annotated[str, typer.Option(help="tello: the drone's address (`mghdata emulate tello`: "
+                                                 "127.0.0.1).")] = "192.168.10.1",
     overwrite: Overwrite = False,
 ) -> None:
     """Fly episodes and record them to an MCAP flight log (viewable in Foxglove).
@@ -110,6 +117,8 @@ def record(
     `mghdata record --source sim --pilot expert --samples 10000 --seed 1 -o flights/room.mcap`
 
     `mghdata record --source sim --pilot policy:runs/mgh-10k --episodes 20 -o flights/mgh-eval.mcap`
+
+    `mghdata record --source tello --pilot keyboard --episodes 3 -o flights/tello.mcap`
 
     `mghdata record --source coverage --pilot policy:runs/adqn-cov --episodes 3 -o flights/cov.mcap`
 
@@ -155,14 +164,51 @@ def record(
     else:
         flyer = make_pilot(pilot)
     remove_path(check_output(output, overwrite))
-    vehicle = SimQuad(config)
-    summary = run_record(vehicle, flyer, output, budget, seed=seed, source=source.value)
+    if source == Source.tello:
+        from mghdata.vehicles.guard import guarded
+        from mghdata.vehicles.tello import TelloConfig, TelloVehicle
+
+        vehicle = guarded(TelloVehicle(TelloConfig(host=tello_host)))
+    else:
+        vehicle = SimQuad(config)
+    with vehicle:  # a Tello lands and lets go of its ports whatever happens
+        summary = run_record(vehicle, flyer, output, budget, seed=seed, source=source.value)
     line = (f"{summary.episodes} episodes, {summary.samples} samples, success rate {summary.success_rate:.0%} "
             f"-> {summary.path}")
     if summary.interrupted:
         typer.echo(f"interrupted: {line} (closed cleanly)", err=True)
         raise typer.Exit(130)
     typer.echo(line)
+
+
+@emulate_app.command("tello")
+def emulate_tello(
+    host: Annotated[str, typer.Option(help="Address to listen on.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="SDK command port.")] = 8889,
+    loss: Annotated[float, typer.Option(help="Probability of dropping each datagram.")] = 0.0,
+    latency: Annotated[float, typer.Option(help="Seconds of delay on everything sent.")] = 0.0,
+    drop_after: Annotated[float | None, typer.Option(help="Go silent after this many seconds (a lost "
+                                                          "link).")] = None,
+    camera_size: Annotated[str, typer.Option(help="Video resolution WxH.")] = "960x720",
+) -> None:
+    """A Tello on this machine until Ctrl-C: SDK commands, 10 Hz state to port 8890, H.264 to port 11111.
+
+    Example: `mghdata emulate tello`, then in another terminal `mghdata record --source tello --tello-host
+    127.0.0.1 --pilot random --duration 20 -o flights/emulated.mcap`
+    """
+    import time
+
+    from mghdata.emulators.tello import TelloEmulator, TelloEmulatorConfig
+
+    if not 0 <= loss < 1 or latency < 0:
+        raise BadArgumentError(f"--loss must be in [0, 1) and --latency at least 0, got {loss} and {latency}")
+    config = TelloEmulatorConfig(host=host, command_port=port, camera_size=_camera_size(camera_size), loss=loss,
+                                 latency_s=latency, drop_after_s=drop_after)
+    with TelloEmulator(config):
+        typer.echo(f"Tello emulator on {host}:{port} (state -> port {config.state_port}, video -> port "
+                   f"{config.video_port}); Ctrl-C stops it")
+        while True:
+            time.sleep(1)
 
 
 def _record_coverage(output: Path, pilot: str, episodes: int, seed: int | None, test_trace: bool,

@@ -1,6 +1,7 @@
 """The recorder: fly a ``Vehicle`` with a ``Pilot`` and log everything to MCAP.
 
-Per control tick it logs the camera frames since the last tick, the telemetry,
+Per control tick it logs the camera frames since the last tick (and, from a vehicle
+that streams H.264, its access units as received on ``/camera/video``), the telemetry,
 the pose, the target label of the latest frame, and the pilot's action. One
 *sample* is one control step (observation, action, next observation), the unit
 of the paper's 2K/5K/8K/10K datasets. Ctrl-C and SIGTERM stop after the tick in progress
@@ -29,7 +30,7 @@ from mghdata.log.schemas import TOPIC_ACTION, TOPIC_DETECTION, TOPIC_EPISODE, TO
 from mghdata.log.writer import FlightLogWriter, encode_image
 from mghdata.pilots import Pilot
 from mghdata.target import DESIRED_GOAL, TargetDetector, TargetLabel, goal_reached
-from mghdata.vehicles.base import ACTION_NAMES, STATE_NAMES, Observation, Vehicle
+from mghdata.vehicles.base import ACTION_NAMES, STATE_NAMES, VIDEO_KEY, Observation, Vehicle
 from mghdata.vehicles.guard import SAFETY_EVENTS_KEY, SafetyGuard
 
 
@@ -110,6 +111,8 @@ class Recorder:
         ``dataset relabel`` reproduces every label of a recording exactly.
         """
         self.safety_events(obs.extras.pop(SAFETY_EVENTS_KEY, []), episode, step)
+        for t_ns, access_unit in obs.extras.pop(VIDEO_KEY, []):  # a streaming vehicle's H.264, kept raw
+            self.log.write_video(t_ns, access_unit)
         for frame in obs.frames:
             self._latest_jpeg = encode_image(frame.image, quality=self.log.jpeg_quality)
             self.log.write_image(frame.timestamp_ns, self._latest_jpeg)

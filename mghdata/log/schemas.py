@@ -8,6 +8,8 @@ is a JSON Schema, so any MCAP tool can read it and Foxglove plots its numbers.
 from __future__ import annotations
 
 TOPIC_CAMERA = "/camera/image"
+TOPIC_VIDEO = "/camera/video"
+"""The camera's H.264 as received, one access unit per message (where the vehicle streams it)."""
 TOPIC_POSE = "/vehicle/pose"
 TOPIC_STATE = "/vehicle/state"
 TOPIC_ACTION = "/pilot/action"

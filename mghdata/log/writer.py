@@ -16,6 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.CompressedVideo_pb2 import CompressedVideo
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
@@ -27,6 +28,7 @@ from mghdata.log.schemas import (
     TOPIC_CAMERA,
     TOPIC_POSE,
     TOPIC_SCHEMAS,
+    TOPIC_VIDEO,
     WORLD_FRAME,
 )
 
@@ -54,7 +56,7 @@ def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> tuple[float, f
             cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy)
 
 
-_PROTOBUF_TYPES = {cls.DESCRIPTOR.full_name: cls for cls in (CompressedImage, PoseInFrame)}
+_PROTOBUF_TYPES = {cls.DESCRIPTOR.full_name: cls for cls in (CompressedImage, CompressedVideo, PoseInFrame)}
 
 
 class FlightLogWriter:
@@ -120,6 +122,13 @@ class FlightLogWriter:
         msg.timestamp.FromNanoseconds(log_time_ns)
         msg.data = image if isinstance(image, bytes) else encode_image(image, fmt, self.jpeg_quality)
         self._add(topic, "foxglove.CompressedImage", log_time_ns, msg.SerializeToString())
+
+    def write_video(self, log_time_ns: int, access_unit: bytes, topic: str = TOPIC_VIDEO,
+                    frame_id: str = "camera", fmt: str = "h264") -> None:
+        """Log one Annex-B access unit as received, so the stream is kept without re-encoding."""
+        msg = CompressedVideo(frame_id=frame_id, format=fmt, data=access_unit)
+        msg.timestamp.FromNanoseconds(log_time_ns)
+        self._add(topic, "foxglove.CompressedVideo", log_time_ns, msg.SerializeToString())
 
     def write_pose(self, log_time_ns: int, position: np.ndarray, attitude: np.ndarray) -> None:
         msg = PoseInFrame(frame_id=WORLD_FRAME)

@@ -16,6 +16,9 @@ import numpy as np
 from mghdata.target import TargetLabel
 
 ACTION_NAMES = ("roll", "pitch", "throttle", "yaw")
+VIDEO_KEY = "video_access_units"
+"""``Observation.extras`` key of a streaming camera's raw H.264 access units since the last tick:
+``[(time_ns, bytes)]``; the recorder logs them as they are, without re-encoding."""
 STATE_NAMES = ("vx", "vy", "vz", "ax", "ay", "az")
 
 

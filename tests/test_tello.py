@@ -1,0 +1,160 @@
+"""The Tello client against the Tello emulator on loopback: real UDP sockets, free ephemeral ports."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Iterator
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from mghdata.emulators.tello import TelloEmulator, TelloEmulatorConfig
+from mghdata.errors import VehicleError
+from mghdata.log.reader import FlightLogReader
+from mghdata.log.schemas import TOPIC_VIDEO
+from mghdata.pilots import RandomPilot
+from mghdata.recorder import RecordBudget, record
+from mghdata.vehicles.base import VIDEO_KEY
+from mghdata.vehicles.guard import guarded
+from mghdata.vehicles.tello import TelloConfig, TelloVehicle, has_keyframe, parse_state
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_threads() -> Iterator[None]:
+    before = set(threading.enumerate())
+    yield
+    leaked = [t.name for t in set(threading.enumerate()) - before if t.name.startswith("tello")]
+    assert not leaked, f"threads left running: {leaked}"
+
+
+@pytest.fixture
+def fly() -> Iterator[Callable[..., tuple[TelloEmulator, TelloVehicle]]]:
+    """``fly(video=..., **emulator_fields)``: a started emulator and a vehicle connected to it; both closed after."""
+    opened: list = []
+
+    def make(video: bool = False, vehicle: dict | None = None, **emulator: object) -> tuple[TelloEmulator,
+                                                                                          TelloVehicle]:
+        state_port, video_port = _free_port(), _free_port()
+        emu_config = TelloEmulatorConfig(command_port=0, state_port=state_port, video_port=video_port,
+                                         camera_size=(160, 120), seed=0)
+        emu = TelloEmulator(replace(emu_config, **emulator)).start()
+        opened.append(emu)
+        config = TelloConfig(host="127.0.0.1", command_port=emu.command_port, state_port=state_port,
+                             video_port=video_port, local_host="127.0.0.1", video=video, maneuver_timeout_s=10)
+        tello = TelloVehicle(replace(config, **(vehicle or {})))
+        opened.append(tello)
+        return emu, tello
+
+    yield make
+    for thing in reversed(opened):
+        (thing.close if isinstance(thing, TelloVehicle) else thing.stop)()
+
+
+def test_handshake_and_reads(fly: Callable) -> None:
+    emu, tello = fly()
+    assert tello.sdk == "ok"
+    assert tello.query("battery") == "100"
+    assert tello.query("sdk") == "20"
+    assert emu.commands_received == 3
+
+
+def test_session_state_follows_commands(fly: Callable) -> None:
+    emu, tello = fly()
+    obs = tello.start_episode()
+    assert emu.flying and tello.flying
+    assert obs.extras["height_m"] > 0.5 and obs.extras["battery_pct"] > 90
+    start = emu.sim.dynamics.position.copy()
+    states: dict[str, list[np.ndarray]] = {}
+    for name, action in (("forward", [0, 0.6, 0, 0]), ("right", [0.6, 0, 0, 0]), ("up", [0, 0, 0.5, 0])):
+        for _ in range(5):  # 1 s each at 5 Hz
+            tello.command(np.array(action))
+            states.setdefault(name, []).append(tello.observe().state)
+    forward, right, up = (np.mean(states[k][-2:], axis=0) for k in ("forward", "right", "up"))
+    assert forward[0] > 0.5 and abs(forward[1]) < 0.2   # FLU: pitch forward is +x
+    assert right[1] < -0.5 and abs(right[0]) < 0.2      # roll right is -y
+    assert up[2] > 0.3                                  # throttle up is +z
+    moved = emu.sim.dynamics.position - start
+    assert moved[0] > 0.5 and moved[1] < -0.5 and moved[2] > 0.2
+    tello.land()
+    assert not emu.flying and not tello.flying
+
+
+def test_malformed_state_packets_are_counted_and_skipped(fly: Callable) -> None:
+    _, tello = fly()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        for junk in (b"garbage", b"\xff\xfe\x00", b"pitch:x;roll:1;", b"pitch:1;roll:nan;" * 3):
+            sock.sendto(junk, ("127.0.0.1", tello.config.state_port))
+    time.sleep(0.3)
+    obs = tello.observe()
+    assert obs.extras["malformed_state_packets"] == 4
+    assert obs.extras["battery_pct"] == 100 and np.all(np.isfinite(obs.state))
+
+
+def test_state_parser_takes_a_robomaster_tt_packet() -> None:
+    text = ("mid:-1;x:0;y:0;z:0;mpry:0,0,0;pitch:1;roll:-2;yaw:3;vgx:0;vgy:0;vgz:0;templ:60;temph:62;tof:10;h:0;"
+            "bat:87;baro:99.50;time:0;agx:1.00;agy:-2.00;agz:-999.00;\r\n")
+    assert parse_state(text)["bat"] == 87
+
+
+def test_unreachable_drone_is_a_vehicle_error() -> None:
+    port = _free_port()
+    config = TelloConfig(host="127.0.0.1", command_port=port, state_port=_free_port(), local_host="127.0.0.1",
+                         video=False, command_timeout_s=0.2, retries=2)
+    start = time.monotonic()
+    with pytest.raises(VehicleError, match=f"127.0.0.1:{port} did not answer 'command'"):
+        TelloVehicle(config)
+    assert time.monotonic() - start < 1.5
+
+
+def test_keepalive_holds_off_the_auto_land(fly: Callable) -> None:
+    emu, tello = fly(vehicle={"keepalive_s": 0.3}, auto_land_s=1.0)
+    tello.start_episode()
+    time.sleep(1.8)
+    assert emu.flying  # hovering on the keep-alive
+    tello.command(np.zeros(4))
+
+
+def test_auto_land_without_commands(fly: Callable) -> None:
+    emu, tello = fly(vehicle={"keepalive_s": 30.0}, auto_land_s=0.5)
+    tello.start_episode()
+    deadline = time.monotonic() + 5
+    while emu.flying and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not emu.flying
+
+
+def test_video_frames_decode_at_the_stream_rate(fly: Callable) -> None:
+    _, tello = fly(video=True, video_fps=30.0)
+    time.sleep(0.5)
+    tello.observe()  # drop the frames of the start
+    frames, units = [], []
+    for _ in range(10):  # 2 s
+        obs = tello.observe()
+        frames += obs.frames
+        units += obs.extras[VIDEO_KEY]
+    assert 40 <= len(frames) <= 66
+    assert frames[-1].image.shape == (120, 160, 3) and frames[-1].image.dtype == np.uint8
+    assert any(has_keyframe(au) for _, au in units)  # one a second
+    assert obs.extras["video_decode_errors"] == 0
+
+
+def test_link_drop_raises_and_leaves_a_valid_log(fly: Callable, tmp_path) -> None:
+    emu, tello = fly(video=True, drop_after_s=2.5)
+    path = tmp_path / "tello.mcap"
+    start = time.monotonic()
+    with pytest.raises(VehicleError, match="lost the link"):
+        record(guarded(tello), RandomPilot(), path, RecordBudget(duration=30), seed=1, source="tello",
+               progress=False)
+    assert time.monotonic() - start < 6
+    topics = Counter(m.topic for m in FlightLogReader(path).messages())
+    assert topics[TOPIC_VIDEO] > 10 and topics["/vehicle/state"] > 3 and topics["/camera/image"] > 10
