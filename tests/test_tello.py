@@ -158,3 +158,24 @@ def test_link_drop_raises_and_leaves_a_valid_log(fly: Callable, tmp_path) -> Non
     assert time.monotonic() - start < 6
     topics = Counter(m.topic for m in FlightLogReader(path).messages())
     assert topics[TOPIC_VIDEO] > 10 and topics["/vehicle/state"] > 3 and topics["/camera/image"] > 10
+
+
+def test_a_trained_mgh_policy_flies_the_emulated_tello_and_is_logged(fly: Callable, quad_dataset, tmp_path) -> None:
+    """Issue 5's policies as pilots: a `train ddpg` checkpoint flies the Tello through the recorder."""
+    from train.goal_policy import GoalPolicy, PolicyPilot
+    from train.mgh import MghConfig
+    from train.mgh import train as train_ddpg
+
+    run = train_ddpg(MghConfig(dataset=str(quad_dataset), output=str(tmp_path / "her"), variant="ddpg-her",
+                               real_samples=30, pretrain_updates=10, updates_per_episode=5, encoder_epochs=1,
+                               eval_every=1000, eval_episodes=1, max_steps=15, batch_size=16, hidden=(16, 16),
+                               threads=1), progress=False)
+    _, tello = fly(video=True)
+    path = tmp_path / "policy-tello.mcap"
+    summary = record(guarded(tello), PolicyPilot(GoalPolicy.load(run)), path, RecordBudget(samples=8, max_steps=8),
+                     seed=1, source="tello", progress=False)
+    assert summary.samples == 8
+    reader = FlightLogReader(path)
+    topics = Counter(m.topic for m in reader.messages())
+    assert topics["/pilot/action"] == 8 and topics[TOPIC_VIDEO] > 10
+    assert reader.recording()["pilot"] == "policy"
