@@ -1,0 +1,102 @@
+"""Real-flight sources on their emulators: control rate and jitter, video recorded, latency, recorder CPU.
+
+The emulator runs in its own process (``mghdata emulate tello``, 960x720 H.264 at 30 fps, SDK ports
+on 127.0.0.1) so the CPU figure is the recorder's alone: this process flies a random pilot through
+the safety guard for ``--seconds`` and records to MCAP. From the log: the control period's p50/p99
+(target: 5 Hz with p99 jitter under 20 ms), video access units and decoded frames per second
+(target: the full 30 fps), and the recorder's CPU in cores (target: under one). Command-to-state
+latency: the time from an ``rc`` command to the first state report that moves with it.
+
+Usage: python bench/bench_sources.py [--seconds 20] [--camera-size 960x720]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from _common import report
+from mghdata.log.reader import FlightLogReader
+from mghdata.log.schemas import TOPIC_ACTION, TOPIC_CAMERA, TOPIC_VIDEO
+from mghdata.pilots import RandomPilot
+from mghdata.recorder import RecordBudget, record
+from mghdata.vehicles.guard import guarded
+from mghdata.vehicles.tello import TelloConfig, TelloVehicle
+
+
+def _emulator(camera_size: str) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "mghdata.cli", "emulate", "tello", "--camera-size", camera_size]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    time.sleep(3.0)   # imports and the simulator's first render
+    if proc.poll() is not None:
+        raise SystemExit(f"the emulator did not start: {proc.stderr.read().decode()[-500:]}")
+    return proc
+
+
+def _latency(config: TelloConfig, trials: int = 10) -> list[float]:
+    """Seconds from ``rc 0 60 0 0`` (forward) to the first state with forward speed, hovering in between."""
+    out = []
+    with TelloVehicle(config) as tello:
+        tello.start_episode()
+        for _ in range(trials):
+            tello.command(np.zeros(4))
+            time.sleep(1.5)
+            sent = time.monotonic()
+            tello.command(np.array([0.0, 0.6, 0.0, 0.0]))
+            while time.monotonic() - sent < 2.0:
+                if tello.observe().state[0] >= 0.1:
+                    out.append(time.monotonic() - sent)
+                    break
+        tello.land()
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seconds", type=float, default=20.0)
+    parser.add_argument("--camera-size", default="960x720")
+    args = parser.parse_args()
+    config = TelloConfig(host="127.0.0.1", local_host="127.0.0.1")
+    emulator = _emulator(args.camera_size)
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "tello.mcap"
+            cpu0, wall0 = os.times(), time.perf_counter()
+            with guarded(TelloVehicle(config)) as vehicle:
+                steps = int(args.seconds * config.control_rate_hz)   # one episode of that many control ticks
+                record(vehicle, RandomPilot(), path, RecordBudget(samples=steps, max_steps=steps), seed=1,
+                       source="tello", progress=False)
+            cpu1, wall = os.times(), time.perf_counter() - wall0
+            times: dict[str, list[int]] = defaultdict(list)
+            for m in FlightLogReader(path).messages():
+                times[m.topic].append(m.log_time_ns)
+        latency = _latency(config)
+    finally:
+        emulator.terminate()
+        emulator.wait(timeout=10)
+    action_t = np.array(times[TOPIC_ACTION]) / 1e9
+    period = np.diff(action_t)
+    span = action_t[-1] - action_t[0]
+    cpu = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system)
+    rows = [{"source": "tello (emulator)", "camera": args.camera_size, "seconds": round(span, 1),
+             "control_hz": round(len(period) / span, 2),
+             "period_p50_ms": round(float(np.percentile(period, 50)) * 1e3, 1),
+             "period_p99_ms": round(float(np.percentile(period, 99)) * 1e3, 1),
+             "jitter_p99_ms": round(float(np.percentile(np.abs(period - 0.2), 99)) * 1e3, 1),
+             "video_units_per_s": round(len(times[TOPIC_VIDEO]) / span, 1),
+             "frames_per_s": round(len(times[TOPIC_CAMERA]) / span, 1),
+             "recorder_cpu_cores": round(cpu / wall, 2),
+             "command_to_state_ms_mean": round(float(np.mean(latency)) * 1e3, 1) if latency else None}]
+    report("sources", rows, {"target": "5 Hz, p99 jitter < 20 ms, 30 fps at 960x720, < 1 core"})
+
+
+if __name__ == "__main__":
+    main()
