@@ -41,6 +41,7 @@ class Source(StrEnum):
     coverage = "coverage"
     tactical = "tactical"
     tello = "tello"
+    mavlink = "mavlink"
 
 
 class Format(StrEnum):
@@ -77,8 +78,9 @@ def record(
     output: Output,
     source: Annotated[Source, typer.Option(help="What flies: sim (the QuadRoom quadcopter), coverage (UAV "
                                                 "base stations), tactical (the air-combat CGF "
-                                                "simulator) or tello (a Tello / RoboMaster TT over "
-                                                "its SDK, behind the safety guard).")] = Source.sim,
+                                                "simulator), tello (a Tello / RoboMaster TT over "
+                                                "its SDK) or mavlink (an ArduPilot / PX4 autopilot); "
+                                                "the real ones behind the safety guard.")] = Source.sim,
     pilot: Annotated[str, typer.Option(help="sim: expert (scripted, human-like), random, keyboard or policy:RUN "
                                             "(a `train ddpg` run); coverage: policy:RUN, greedy, random or "
                                             "static; tactical: rules (= expert, the rule-based F-16s), "
@@ -108,6 +110,11 @@ def record(
                                                   "/tactical/image (0: none, ~5x faster).")] = 1,
     tello_host: Annotated[str, typer.Option(help="tello: the drone's address (`mghdata emulate tello`: "
                                                  "127.0.0.1).")] = "192.168.10.1",
+    mavlink_url: Annotated[str, typer.Option(help="mavlink: a pymavlink connection string (ArduPilot SITL and "
+                                                  "`mghdata emulate mavlink`: tcp:127.0.0.1:5760; PX4 SITL: "
+                                                  "udpin:0.0.0.0:14540).")] = "tcp:127.0.0.1:5760",
+    camera: Annotated[str, typer.Option(help="mavlink: render (the QuadRoom camera from the reported pose, at "
+                                             "--camera-size) or none.")] = "render",
     overwrite: Overwrite = False,
 ) -> None:
     """Fly episodes and record them to an MCAP flight log (viewable in Foxglove).
@@ -119,6 +126,9 @@ def record(
     `mghdata record --source sim --pilot policy:runs/mgh-10k --episodes 20 -o flights/mgh-eval.mcap`
 
     `mghdata record --source tello --pilot keyboard --episodes 3 -o flights/tello.mcap`
+
+    `mghdata record --source mavlink --mavlink-url tcp:127.0.0.1:5760 --pilot random --duration 30 -o
+    flights/sitl.mcap`
 
     `mghdata record --source coverage --pilot policy:runs/adqn-cov --episodes 3 -o flights/cov.mcap`
 
@@ -169,9 +179,15 @@ def record(
         from mghdata.vehicles.tello import TelloConfig, TelloVehicle
 
         vehicle = guarded(TelloVehicle(TelloConfig(host=tello_host)))
+    elif source == Source.mavlink:
+        from mghdata.vehicles.guard import guarded
+        from mghdata.vehicles.mavlink import MavlinkConfig, MavlinkVehicle
+
+        vehicle = guarded(MavlinkVehicle(MavlinkConfig(url=mavlink_url, camera=camera,
+                                                       camera_size=(width, height))))
     else:
         vehicle = SimQuad(config)
-    with vehicle:  # a Tello lands and lets go of its ports whatever happens
+    with vehicle:  # a Tello or an autopilot lands and lets go of its link whatever happens
         summary = run_record(vehicle, flyer, output, budget, seed=seed, source=source.value)
     line = (f"{summary.episodes} episodes, {summary.samples} samples, success rate {summary.success_rate:.0%} "
             f"-> {summary.path}")
@@ -210,6 +226,39 @@ def emulate_tello(
         while True:
             time.sleep(1)
 
+
+@emulate_app.command("mavlink")
+def emulate_mavlink(
+    url: Annotated[str, typer.Option(help="Where to serve: tcp:HOST:PORT.")] = "tcp:127.0.0.1:5760",
+    arm_ready: Annotated[float, typer.Option(help="Seconds after start before arming is accepted (SITL: "
+                                                  "~40).")] = 0.0,
+    origin_delay: Annotated[float, typer.Option(help="Seconds after start before the local position and GUIDED "
+                                                     "(SITL: ~18).")] = 0.0,
+    drop_after: Annotated[float | None, typer.Option(help="Go silent after this many seconds (a lost "
+                                                          "link).")] = None,
+) -> None:
+    """An ArduCopter on this machine until Ctrl-C: MAVLink 2 over TCP, flown by the QuadRoom physics.
+
+    Example: `mghdata emulate mavlink`, then in another terminal `mghdata record --source mavlink --pilot random
+    --duration 20 -o flights/emulated.mcap` (or `mavproxy.py --master tcp:127.0.0.1:5760`)
+    """
+    import time
+
+    from mghdata.emulators.mavlink import MavlinkEmulator, MavlinkEmulatorConfig
+
+    kind, _, address = url.partition(":")
+    host, _, port = address.rpartition(":")
+    if kind != "tcp" or not host or not port.isdigit():
+        raise BadArgumentError(f"--url must look like tcp:127.0.0.1:5760, got {url!r}")
+    if arm_ready < 0 or origin_delay < 0:
+        raise BadArgumentError(f"--arm-ready and --origin-delay must be at least 0, got {arm_ready} and "
+                               f"{origin_delay}")
+    config = MavlinkEmulatorConfig(host=host, port=int(port), arm_ready_s=arm_ready, origin_s=origin_delay,
+                                   drop_after_s=drop_after)
+    with MavlinkEmulator(config) as emulator:
+        typer.echo(f"MAVLink emulator (ArduCopter, system 1) on {emulator.url}; Ctrl-C stops it")
+        while True:
+            time.sleep(1)
 
 def _record_coverage(output: Path, pilot: str, episodes: int, seed: int | None, test_trace: bool,
                      overwrite: bool) -> None:

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import os
+import signal
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
@@ -15,6 +17,15 @@ os.environ.setdefault("HF_HOME", tempfile.mkdtemp(prefix="mghdata-hf-"))
 cv2.setNumThreads(1)
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+@pytest.fixture(autouse=True)
+def ctrl_c_raises() -> Iterator[None]:
+    """Tests send SIGINT as a person's Ctrl-C; where the runner was started in the background by a shell
+    without job control, SIGINT is ignored (and so in every child), so give it Python's handler back."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
 
 
 def shared_data(*parts: str) -> Path:

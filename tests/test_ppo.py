@@ -212,10 +212,10 @@ def test_ctrl_c_saves_the_policy_and_a_summary(tmp_path: Path) -> None:
 
     threading.Thread(target=interrupt_once_training, daemon=True).start()
     with pytest.raises(KeyboardInterrupt):
-        train(PPOConfig(output=str(out), scenario="a2g-3v2", steps=10**7, num_envs=4, update_every=500, epochs=1),
+        train(PPOConfig(output=str(out), scenario="a2g-3v2", steps=500_000, num_envs=4, update_every=500, epochs=1),
               progress=False)
     s = json.loads((out / "summary.json").read_text())
-    assert s["interrupted"] and 0 < s["steps"] < 10**7
+    assert s["interrupted"] and 0 < s["steps"] < 500_000
     load_policy(out)
 
 

@@ -1,0 +1,446 @@
+"""An ArduCopter on loopback: MAVLink 2 over TCP (as SITL serves port 5760), flown by the QuadRoom physics.
+
+It behaves as a real ArduCopter SITL was seen to: a HEARTBEAT at 1 Hz and nothing else
+until a ground station asks (``MAV_CMD_SET_MESSAGE_INTERVAL``, or the older
+``REQUEST_DATA_STREAM`` that MAVProxy sends); ``LOCAL_POSITION_NED`` only once the
+"EKF" has an origin (``origin_s`` after ``start()``), GUIDED refused before then, and
+arming refused with a STATUSTEXT reason until ``arm_ready_s``. GUIDED +
+``MAV_CMD_NAV_TAKEOFF`` climbs to the height above home; ``MAV_CMD_NAV_LAND`` (or LAND
+mode) descends and disarms on the floor. ``SET_POSITION_TARGET_LOCAL_NED`` velocity
+set-points (LOCAL_NED or the body frames; position targets are ignored) fly it in GUIDED
+and lapse after 3 s as ArduCopter's do. The SimQuad's sticks are themselves body
+velocity set-points, so a set-point maps exactly to sticks (velocity / the stick's top
+speed); the take-off and landing climb by a P-controller on height.
+
+Home, the local frame's origin, is where it starts: on the floor at (0.5, 0) of the
+room, facing the target wall, and the room's x is east (heading 90°); so the local NED
+position is ``(y, x, -z)`` of the room position less home's. One client at a time; a new
+one after a disconnect starts with no telemetry requested. Faults for tests:
+``drop_after_s`` goes silent (sends nothing, ignores everything), ``inject()`` puts
+raw bytes (garbage, broken frames) on the wire.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mghdata.errors import BadArgumentError
+from mghdata.sim.quad import GRAVITY, QuadDynamics
+from mghdata.sim.room import rotation_from_rpy
+from mghdata.vehicles.mavlink import ARDUPILOT_MODES, enu_from_ned, mavlink
+from mghdata.vehicles.sim import SimConfig
+
+_TICK_S = 0.01
+_MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "BRAKE": 17,
+          **ARDUPILOT_MODES}
+_NEEDS_POSITION = {_MODES[m] for m in ("AUTO", "GUIDED", "LOITER", "RTL", "BRAKE")}
+_HOME = (-35.363261, 149.165230, 584.0)  # ArduPilot SITL's default home (CMAC), degrees and metres AMSL
+_EARTH_RADIUS_M = 6_378_137.0
+_DEFAULT_RATE_HZ = 4.0   # an interval of 0 asks for "the default rate"
+_SETPOINT_TIMEOUT_S = 3.0
+_VELOCITY_IGNORED = 0b111000  # type-mask bits 3-5
+_YAW_RATE_IGNORED = 1 << 11
+_BODY_FRAMES = (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED)
+_STREAMS = {  # REQUEST_DATA_STREAM's groups, as ArduPilot fills them
+    mavlink.MAV_DATA_STREAM_RAW_SENSORS: ("HIGHRES_IMU", "SCALED_IMU"),
+    mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: ("SYS_STATUS", "BATTERY_STATUS", "EXTENDED_SYS_STATE"),
+    mavlink.MAV_DATA_STREAM_POSITION: ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"),
+    mavlink.MAV_DATA_STREAM_EXTRA1: ("ATTITUDE",),
+}
+TELEMETRY = tuple(name for names in _STREAMS.values() for name in names)
+"""The messages the emulator can stream."""
+
+
+@dataclass(frozen=True)
+class MavlinkEmulatorConfig:
+    """Where the emulator listens, how long it boots, and its faults."""
+
+    host: str = "127.0.0.1"
+    port: int = 5760
+    """TCP port (0: any free one, see ``MavlinkEmulator.port``)."""
+    origin_s: float = 0.0
+    """Seconds after start before the EKF origin is set: LOCAL_POSITION_NED and GUIDED wait for it (SITL: ~18)."""
+    arm_ready_s: float = 0.0
+    """Seconds after start before arming is accepted (SITL: ~40)."""
+    drop_after_s: float | None = None
+    """Go silent this many seconds after ``start()`` (a lost link)."""
+    max_rate_hz: float = 50.0
+    """The fastest a message is streamed, whatever is asked."""
+    climb_speed: float = 0.8
+    """m/s of take-off and landing at most."""
+    battery_drain_pct_per_min: float = 4.0
+    system_id: int = 1
+    component_id: int = 1
+    sim: SimConfig = field(default_factory=SimConfig)
+    seed: int | None = None
+
+
+class MavlinkEmulator:
+    """The emulated autopilot; ``start()``/``stop()`` or a ``with`` block run it in a background thread."""
+
+    def __init__(self, config: MavlinkEmulatorConfig = MavlinkEmulatorConfig()) -> None:
+        self.config = config
+        spec = config.sim
+        self.dynamics = QuadDynamics(spec.quad, np.random.default_rng(config.seed))
+        self.home = np.array([0.5, 0.0, spec.quad.radius])
+        """The room position (ENU) of the local origin."""
+        self.dynamics.reset(self.home, 0.0)
+        self.armed = False
+        self.mode = _MODES["STABILIZE"]
+        self.landed_state = mavlink.MAV_LANDED_STATE_ON_GROUND
+        self.bad_data = 0
+        self.messages_received = 0
+        self.intervals: dict[str, float] = {}
+        """Seconds between sends of each streamed message, as the client asked."""
+        self._due: dict[str, float] = {}
+        self._takeoff_z: float | None = None
+        self._setpoint: tuple[float, np.ndarray] | None = None   # (monotonic time, sticks)
+        self._battery = 100.0
+        self._stop = threading.Event()
+        self._wire = threading.Lock()   # the client socket: the loop's sends and inject()
+        self._thread: threading.Thread | None = None
+        self._listener: socket.socket | None = None
+        self._client: socket.socket | None = None
+        self._mav = self._new_mav()
+        self._started = time.monotonic()
+
+    # -- lifecycle -----------------------------------------------------------------------------------
+
+    def start(self) -> MavlinkEmulator:
+        listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            listener.bind((self.config.host, self.config.port))
+        except OSError as exc:
+            listener.close()
+            raise BadArgumentError(f"cannot listen on {self.config.host}:{self.config.port}: {exc.strerror}") from None
+        listener.listen(1)
+        self._listener = listener
+        self._started = time.monotonic()
+        self._thread = threading.Thread(target=self._serve, name="mavlink-emulator", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop the thread and close the sockets; safe to call twice."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+        self._drop_client()
+        if self._listener is not None:
+            self._listener.close()
+            self._listener = None
+
+    @property
+    def port(self) -> int:
+        """The bound TCP port (the one chosen when configured as 0)."""
+        return self._listener.getsockname()[1]
+
+    @property
+    def url(self) -> str:
+        """The pymavlink connection string of this emulator."""
+        return f"tcp:{self.config.host}:{self.port}"
+
+    def __enter__(self) -> MavlinkEmulator:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def inject(self, raw: bytes) -> None:
+        """Put raw bytes on the wire to the client, as a noisy link would."""
+        with self._wire:
+            if self._client is not None:
+                self._client.sendall(raw)
+
+    # -- the link ------------------------------------------------------------------------------------
+
+    def _new_mav(self) -> mavlink.MAVLink:
+        mav = mavlink.MAVLink(self, srcSystem=self.config.system_id, srcComponent=self.config.component_id)
+        mav.robust_parsing = True  # a broken frame becomes BAD_DATA, counted, never an exception
+        return mav
+
+    def write(self, buf: bytes) -> None:
+        """pymavlink's output: to the client, unless silent."""
+        with self._wire:
+            if self._client is None or self._silent():
+                return
+            try:
+                self._client.sendall(buf)
+            except OSError:
+                self._client.close()
+                self._client = None
+
+    def _drop_client(self) -> None:
+        with self._wire:
+            if self._client is not None:
+                self._client.close()
+                self._client = None
+        self.intervals.clear()
+        self._due.clear()
+
+    def _silent(self) -> bool:
+        after = self.config.drop_after_s
+        return after is not None and time.monotonic() - self._started >= after
+
+    def _elapsed(self) -> float:
+        return time.monotonic() - self._started
+
+    def _serve(self) -> None:
+        """Accept a client, take its messages, fly, and send what is due; every ``_TICK_S``."""
+        last = next_heartbeat = time.monotonic()
+        while not self._stop.is_set():
+            watched = [self._client] if self._client is not None else [self._listener]
+            readable, _, _ = select.select(watched, [], [], _TICK_S)
+            if readable and self._client is None:
+                client, _ = self._listener.accept()
+                client.settimeout(1.0)  # a client that stops reading is dropped, not waited for
+                client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                with self._wire:
+                    self._client = client
+                self._mav = self._new_mav()
+            elif readable:
+                self._receive()
+            now = time.monotonic()
+            self._fly(now - last)
+            last = now
+            if self._client is None:
+                continue
+            if now >= next_heartbeat:
+                next_heartbeat = now + 1.0
+                self._heartbeat()
+            for name, period in list(self.intervals.items()):
+                if now >= self._due.get(name, 0.0):
+                    self._due[name] = max(self._due.get(name, now) + period, now - period)
+                    self._telemetry(name)
+
+    def _receive(self) -> None:
+        try:
+            data = self._client.recv(4096)
+        except OSError:
+            data = b""
+        if not data:
+            self._drop_client()
+            return
+        if self._silent():
+            return
+        for msg in self._mav.parse_buffer(data) or []:
+            if msg.get_type() == "BAD_DATA":
+                self.bad_data += 1
+                continue
+            self.messages_received += 1
+            self._handle(msg)
+
+    # -- commands ------------------------------------------------------------------------------------
+
+    def _handle(self, msg: mavlink.MAVLink_message) -> None:
+        kind = msg.get_type()
+        if getattr(msg, "target_system", self.config.system_id) not in (0, self.config.system_id):
+            return
+        if kind == "COMMAND_LONG":
+            result = self._command(msg)
+            self._mav.command_ack_send(msg.command, result, target_system=msg.get_srcSystem(),
+                                       target_component=msg.get_srcComponent())
+        elif kind == "SET_MODE":
+            self._mav.command_ack_send(mavlink.MAVLINK_MSG_ID_SET_MODE, self._set_mode(msg.custom_mode))
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            self._velocity_setpoint(msg)
+        elif kind == "REQUEST_DATA_STREAM":
+            names = TELEMETRY if msg.req_stream_id == mavlink.MAV_DATA_STREAM_ALL else \
+                _STREAMS.get(msg.req_stream_id, ())
+            for name in names:
+                self._set_interval(name, 1e6 / msg.req_message_rate if msg.start_stop and msg.req_message_rate
+                                   else -1)
+
+    def _command(self, msg: mavlink.MAVLink_message) -> int:
+        c, p = msg.command, (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        if c == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            name = mavlink.mavlink_map.get(int(p[0]))
+            name = None if name is None else name.msgname
+            return self._set_interval(name, p[1])
+        if c == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            name = getattr(mavlink.mavlink_map.get(int(p[0])), "msgname", None)
+            if name not in TELEMETRY:
+                return mavlink.MAV_RESULT_FAILED
+            self._telemetry(name)
+            return mavlink.MAV_RESULT_ACCEPTED
+        if c == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            return self._arm(p[0] == 1, p[1] == 21196)
+        if c == mavlink.MAV_CMD_DO_SET_MODE:
+            if not int(p[0]) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                return mavlink.MAV_RESULT_UNSUPPORTED
+            return self._set_mode(int(p[1]))
+        if c == mavlink.MAV_CMD_NAV_TAKEOFF:
+            return self._take_off(p[6])
+        if c == mavlink.MAV_CMD_NAV_LAND:
+            return self._set_mode(_MODES["LAND"])
+        return mavlink.MAV_RESULT_UNSUPPORTED
+
+    def _set_interval(self, name: str | None, interval_us: float) -> int:
+        if name not in TELEMETRY:
+            return mavlink.MAV_RESULT_FAILED
+        if interval_us < 0:
+            self.intervals.pop(name, None)
+        else:
+            rate = _DEFAULT_RATE_HZ if interval_us == 0 else 1e6 / interval_us
+            self.intervals[name] = 1 / min(rate, self.config.max_rate_hz)
+            self._due[name] = time.monotonic()
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_CRITICAL) -> None:
+        self._mav.statustext_send(severity, text.encode()[:50])
+
+    def _arm(self, arm: bool, force: bool) -> int:
+        if not arm:
+            if self.landed_state != mavlink.MAV_LANDED_STATE_ON_GROUND and not force:
+                self._statustext("Disarm: vehicle is flying")
+                return mavlink.MAV_RESULT_FAILED
+            self._disarm()
+            return mavlink.MAV_RESULT_ACCEPTED
+        if self.armed:
+            return mavlink.MAV_RESULT_ACCEPTED
+        if self._elapsed() < self.config.arm_ready_s and not force:
+            reason = "AHRS: waiting for home" if self._elapsed() < self.config.origin_s else "Need Position Estimate"
+            self._statustext(f"PreArm: {reason}")
+            return mavlink.MAV_RESULT_FAILED
+        self.armed = True
+        self._statustext("Arming motors", mavlink.MAV_SEVERITY_INFO)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _disarm(self) -> None:
+        self.armed, self._takeoff_z, self._setpoint = False, None, None
+        self._statustext("Disarming motors", mavlink.MAV_SEVERITY_INFO)
+
+    def _set_mode(self, custom_mode: int) -> int:
+        if custom_mode not in _MODES.values():
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        if custom_mode in _NEEDS_POSITION and self._elapsed() < self.config.origin_s:
+            self._statustext("Mode change failed: requires position")
+            return mavlink.MAV_RESULT_FAILED
+        self.mode, self._setpoint = custom_mode, None
+        if custom_mode == _MODES["LAND"] and self.landed_state != mavlink.MAV_LANDED_STATE_ON_GROUND:
+            self._takeoff_z = None
+            self.landed_state = mavlink.MAV_LANDED_STATE_LANDING
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _take_off(self, altitude: float) -> int:
+        if not self.armed or self.mode != _MODES["GUIDED"]:
+            self._statustext("Takeoff: " + ("not armed" if not self.armed else "not in GUIDED"))
+            return mavlink.MAV_RESULT_FAILED
+        if self.landed_state != mavlink.MAV_LANDED_STATE_ON_GROUND:
+            return mavlink.MAV_RESULT_FAILED
+        room, r = self.config.sim.room, self.config.sim.quad.radius
+        self._takeoff_z = min(r + max(altitude, 0.3), room.height - 2 * r)  # under the QuadRoom's ceiling
+        self.landed_state = mavlink.MAV_LANDED_STATE_TAKEOFF
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _velocity_setpoint(self, msg: mavlink.MAVLink_message) -> None:
+        """A velocity (and yaw-rate) set-point in GUIDED -> the sticks that fly it (see the module docstring)."""
+        flying = (mavlink.MAV_LANDED_STATE_IN_AIR, mavlink.MAV_LANDED_STATE_TAKEOFF)
+        if self.mode != _MODES["GUIDED"] or self.landed_state not in flying or msg.type_mask & _VELOCITY_IGNORED:
+            return
+        quad, d = self.config.sim.quad, self.dynamics
+        world = enu_from_ned([msg.vx, msg.vy, msg.vz])
+        if msg.coordinate_frame in _BODY_FRAMES:  # forward-right-down about the heading
+            body = np.array([msg.vx, -msg.vy, -msg.vz])
+        elif msg.coordinate_frame in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_OFFSET_NED):
+            c, s = np.cos(d.yaw), np.sin(d.yaw)
+            body = np.array([c * world[0] + s * world[1], -s * world[0] + c * world[1], world[2]])
+        else:
+            return
+        yaw = 0.0 if msg.type_mask & _YAW_RATE_IGNORED else msg.yaw_rate / quad.max_yaw_rate
+        sticks = np.array([-body[1] / quad.max_horizontal_speed, body[0] / quad.max_horizontal_speed,
+                           body[2] / quad.max_vertical_speed, yaw])
+        self._setpoint = (time.monotonic(), np.clip(sticks, -1, 1))
+        self._takeoff_z, self.landed_state = None, mavlink.MAV_LANDED_STATE_IN_AIR  # as GUIDED's, it ends a take-off
+
+    # -- the flight ----------------------------------------------------------------------------------
+
+    def _fly(self, dt: float) -> None:
+        """Advance the physics while armed and off the floor: take-off, landing, set-points or a hover."""
+        d, spec = self.dynamics, self.config.sim
+        ground = spec.quad.radius
+        if not self.armed or self.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND:
+            return
+        climb = self.config.climb_speed / spec.quad.max_vertical_speed
+        command = np.zeros(4)
+        if self.landed_state == mavlink.MAV_LANDED_STATE_TAKEOFF:
+            command[2] = np.clip(2.0 * (self._takeoff_z - d.position[2]), -climb, climb)
+            if d.position[2] >= self._takeoff_z - 0.03:
+                self._takeoff_z, self.landed_state = None, mavlink.MAV_LANDED_STATE_IN_AIR
+        elif self.landed_state == mavlink.MAV_LANDED_STATE_LANDING:
+            command[2] = -np.clip(2.0 * (d.position[2] - ground) + 0.2, 0, climb)
+        elif self._setpoint is not None and time.monotonic() - self._setpoint[0] < _SETPOINT_TIMEOUT_S:
+            command = self._setpoint[1]
+        d.command = command
+        d.advance(dt)
+        room, r = spec.room, spec.quad.radius  # the walls stop it
+        d.position = np.clip(d.position, [r, -room.width / 2 + r, r],
+                             [room.length - r, room.width / 2 - r, room.height - r])
+        self._battery = max(0.0, self._battery - self.config.battery_drain_pct_per_min * dt / 60)
+        if self.landed_state == mavlink.MAV_LANDED_STATE_LANDING and d.position[2] <= ground + 0.01:
+            d.reset(np.array([d.position[0], d.position[1], ground]), d.yaw)
+            self.landed_state = mavlink.MAV_LANDED_STATE_ON_GROUND
+            self._disarm()
+
+    # -- telemetry -----------------------------------------------------------------------------------
+
+    def _heartbeat(self) -> None:
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if self.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        if self.mode in _NEEDS_POSITION:
+            base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        self._mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, base, self.mode,
+                                 mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY)
+
+    def _telemetry(self, name: str) -> None:
+        """Send one message of the current state, in MAVLink's axes (NED world, FRD body)."""
+        d, mav = self.dynamics, self._mav
+        boot_ms = int(self._elapsed() * 1000)
+        roll, pitch, yaw = d.attitude()
+        position, velocity = enu_from_ned(d.position - self.home), enu_from_ned(d.velocity)  # NED: its own inverse
+        height = -position[2]
+        yaw_rate = float(d.command[3] * self.config.sim.quad.max_yaw_rate) if self.armed else 0.0
+        if name == "ATTITUDE":
+            mav.attitude_send(boot_ms, roll, -pitch, math.remainder(math.pi / 2 - yaw, 2 * math.pi), 0.0, 0.0,
+                              yaw_rate)
+        elif name == "LOCAL_POSITION_NED":
+            if self._elapsed() >= self.config.origin_s:
+                mav.local_position_ned_send(boot_ms, *position, *velocity)
+        elif name == "GLOBAL_POSITION_INT":
+            lat, lon, alt = _HOME
+            lat += math.degrees(position[0] / _EARTH_RADIUS_M)
+            lon += math.degrees(position[1] / (_EARTH_RADIUS_M * math.cos(math.radians(lat))))
+            heading = round(math.degrees(math.pi / 2 - yaw) % 360 * 100)
+            mav.global_position_int_send(boot_ms, round(lat * 1e7), round(lon * 1e7), round((alt + height) * 1000),
+                                         round(height * 1000), *(round(v * 100) for v in velocity), heading)
+        elif name in ("HIGHRES_IMU", "SCALED_IMU"):
+            rotation = rotation_from_rpy(roll, pitch, yaw)
+            force = rotation.T @ (d.acceleration + [0.0, 0.0, GRAVITY])
+            force = force + d.rng.normal(0, self.config.sim.quad.imu_acceleration_noise, 3)
+            frd = np.array([force[0], -force[1], -force[2]])
+            if name == "HIGHRES_IMU":
+                mav.highres_imu_send(boot_ms * 1000, *frd, 0.0, 0.0, yaw_rate, 0.2, 0.0, 0.4, 945.0, 0.0, height,
+                                     35.0, 0x1FFF)
+            else:
+                mav.scaled_imu_send(boot_ms, *(round(v * 1000 / GRAVITY) for v in frd), 0, 0,
+                                    round(yaw_rate * 1000), 200, 0, 400)
+        elif name == "BATTERY_STATUS":
+            millivolts = round(12600 + 4200 * self._battery / 100)
+            mav.battery_status_send(0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767,
+                                    [millivolts] + [65535] * 9, 1500 if self.armed else 50, -1, -1,
+                                    round(self._battery))
+        elif name == "SYS_STATUS":
+            mav.sys_status_send(0, 0, 0, 100, round(12600 + 4200 * self._battery / 100), 1500 if self.armed else 50,
+                                round(self._battery), 0, 0, 0, 0, 0, 0)
+        elif name == "EXTENDED_SYS_STATE":
+            mav.extended_sys_state_send(mavlink.MAV_VTOL_STATE_UNDEFINED, self.landed_state)

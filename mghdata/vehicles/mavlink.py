@@ -1,0 +1,458 @@
+"""A MAVLink autopilot (ArduPilot, PX4; SITL or real) as a ``Vehicle``, through pymavlink.
+
+Any pymavlink connection string works (``tcp:127.0.0.1:5760`` for ArduPilot SITL,
+``udpin:0.0.0.0:14540`` for PX4 SITL, ``/dev/ttyACM0`` for a serial link). We speak
+MAVLink 2 as a ground station (system 255, component 190) with 1 Hz heartbeats,
+lock onto the first vehicle that sends a HEARTBEAT, and ask for the telemetry we use
+with ``MAV_CMD_SET_MESSAGE_INTERVAL`` (an autopilot sends nothing else unasked).
+One reader thread keeps the latest of each message; nothing from the vehicle for
+``link_timeout_s`` makes ``observe()`` raise a :class:`VehicleError` (any message counts:
+the telemetry flows at 10 Hz, a HEARTBEAT only at 1 Hz, which a 1 s limit would cut too fine).
+
+Sticks are velocity set-points on both autopilots: ``SET_POSITION_TARGET_LOCAL_NED``
+in ``MAV_FRAME_LOCAL_NED``, velocity and yaw rate only (type mask ``0x05C7``), with
+roll -> right, pitch -> forward, throttle -> up (``max_speed_*`` at full stick) and yaw
+-> clockwise yaw rate, turned from the body to the world by the reported heading.
+ArduPilot flies them in GUIDED (and stops after 3 s without one); PX4 in OFFBOARD,
+which it enters only while set-points stream, so for PX4 (best effort, untested here)
+the take-off is a climb in OFFBOARD rather than ``MAV_CMD_NAV_TAKEOFF``.
+
+Axes: MAVLink's world is NED and its body FRD; ``Observation`` wants world ENU and body
+FLU, so position is ``(y, x, -z)``, attitude ``(roll, -pitch, pi/2 - yaw)``, and the
+IMU's specific force becomes body FLU acceleration less gravity, as the Tello's does.
+With ``camera="render"`` each observation carries the QuadRoom camera rendered from the
+reported pose (home at ``room_origin`` in the room, the room's x east), so SITL flights make image datasets.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from collections import deque
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from mghdata.errors import BadArgumentError, VehicleError
+from mghdata.sim.quad import GRAVITY
+from mghdata.sim.room import CameraSpec, RoomRenderer, rotation_from_rpy
+from mghdata.vehicles.base import CameraFrame, Observation, Vehicle
+
+log = logging.getLogger(__name__)
+
+VELOCITY_YAW_RATE_MASK = 0x05C7
+"""Ignore position, acceleration and yaw: velocity and yaw rate only (SITL's velocity-only 0x0DC7 less bit 11)."""
+GCS_COMPONENT = mavlink.MAV_COMP_ID_MISSIONPLANNER
+ARDUPILOT_MODES = {"GUIDED": 4, "LAND": 9}
+PX4_OFFBOARD = 6 << 16
+"""PX4's custom mode of OFFBOARD: main mode 6 in bits 16-23."""
+TELEMETRY = ("ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "HIGHRES_IMU", "SCALED_IMU", "BATTERY_STATUS",
+             "EXTENDED_SYS_STATE")
+"""What we ask for; ATTITUDE and LOCAL_POSITION_NED must be granted, the rest where the autopilot has them."""
+_REQUIRED = ("ATTITUDE", "LOCAL_POSITION_NED")
+
+
+@dataclass(frozen=True)
+class MavlinkConfig:
+    """Where the autopilot is, how patiently to wait for it, and how sticks map to set-points."""
+
+    url: str = "tcp:127.0.0.1:5760"
+    """A pymavlink connection string: tcp:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT, or a serial device."""
+    baud: int = 57600
+    """Serial links only."""
+    camera: str = "none"
+    """``render``: the QuadRoom camera from the reported pose on each observation; ``none``: no frames."""
+    camera_size: tuple[int, int] = (320, 240)
+    room_origin: tuple[float, float, float] = (0.5, 0.0, 0.1)
+    """The QuadRoom position (ENU) of the autopilot's local origin, its home: reported positions are the local
+    ENU position plus this, so the rendered camera and the safety guard's geofence see the room."""
+    connect_timeout_s: float = 5.0
+    """Seconds to reach the autopilot and hear its first HEARTBEAT."""
+    command_timeout_s: float = 1.0
+    """Seconds to wait for one COMMAND_ACK."""
+    retries: int = 3
+    """Tries of a command whose ACK does not come."""
+    arm_timeout_s: float = 60.0
+    """Seconds to keep trying GUIDED and arming while the autopilot refuses (SITL: about 40 s after boot)."""
+    arm_retry_s: float = 1.0
+    takeoff_altitude_m: float = 1.0
+    """Take-off height above home (the QuadRoom is 2.5 m high)."""
+    takeoff_timeout_s: float = 20.0
+    land_timeout_s: float = 30.0
+    telemetry_rate_hz: float = 10.0
+    link_timeout_s: float = 1.0
+    """Seconds without a message from the vehicle after which the link counts as lost."""
+    max_speed_horizontal: float = 1.5
+    """m/s at full roll or pitch stick."""
+    max_speed_vertical: float = 1.0
+    """m/s at full throttle stick."""
+    max_yaw_rate: float = np.radians(90.0)
+    """rad/s at full yaw stick."""
+    control_rate_hz: float = 5.0
+
+    def __post_init__(self) -> None:
+        if self.camera not in ("render", "none"):
+            raise BadArgumentError(f"MAVLink camera must be render or none, got {self.camera!r}")
+
+
+def enu_from_ned(v: np.ndarray) -> np.ndarray:
+    """A world vector NED -> ENU (the same swap both ways)."""
+    return np.array([v[1], v[0], -v[2]], dtype=float)
+
+
+def attitude_from_ned(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """FRD body in NED (MAVLink's ATTITUDE) -> roll, pitch, yaw of the FLU body in ENU, yaw in (-pi, pi]."""
+    return np.array([roll, -pitch, np.angle(np.exp(1j * (np.pi / 2 - yaw)))])
+
+
+def stick_setpoint(action: np.ndarray, yaw_enu: float, config: MavlinkConfig) -> tuple[np.ndarray, float]:
+    """Normalised ``[roll, pitch, throttle, yaw]`` -> NED velocity (m/s) and yaw rate (rad/s, clockwise)."""
+    roll, pitch, throttle, yaw = action
+    body = np.array([pitch * config.max_speed_horizontal, -roll * config.max_speed_horizontal,
+                     throttle * config.max_speed_vertical])
+    c, s = np.cos(yaw_enu), np.sin(yaw_enu)
+    world = np.array([c * body[0] - s * body[1], s * body[0] + c * body[1], body[2]])
+    return enu_from_ned(world), float(yaw * config.max_yaw_rate)
+
+
+class MavlinkVehicle(Vehicle):
+    """An autopilot flown by velocity set-points; connecting and the handshake happen on construction.
+
+    Episodes are flown back to back in the air: ``start_episode`` takes off only when
+    on the ground and ``end_episode`` hovers; ``land()`` or ``close()`` bring it down.
+    ``bad_data`` counts what the parser skipped (garbage, truncated frames, bad CRCs).
+    """
+
+    name = "mavlink"
+
+    def __init__(self, config: MavlinkConfig = MavlinkConfig()) -> None:
+        self.config = config
+        self.control_rate_hz = config.control_rate_hz
+        self.flying = False
+        self.bad_data = 0
+        self.status_texts: deque[str] = deque(maxlen=50)
+        """The autopilot's latest STATUSTEXT messages (arming refusals give their reasons there)."""
+        self._texts_heard = 0
+        self.granted: dict[str, bool] = {}
+        self.target: tuple[int, int] | None = None
+        self.autopilot: int | None = None
+        self._closed = False
+        self._stop = threading.Event()
+        self._send_lock = threading.Lock()
+        self._data = threading.Condition()  # the reader's messages, acks and heartbeat times
+        self._latest: dict[str, object] = {}
+        self._acks: dict[int, object] = {}
+        self._heard_at = -np.inf  # monotonic time of the newest message from the vehicle
+        self._eof = False
+        self._next_tick = time.monotonic()
+        self._renderer = RoomRenderer() if config.camera == "render" else None
+        self._camera = CameraSpec(*config.camera_size)
+        self._conn = self._connect()
+        self._reader = threading.Thread(target=self._read, name="mavlink-reader", daemon=True)
+        try:
+            self._reader.start()
+            self._discover()
+            self._request_telemetry()
+        except BaseException:
+            self.close()
+            raise
+
+    # -- the Vehicle seam ------------------------------------------------------------------------------
+
+    def start_episode(self, seed: int | None = None) -> Observation:
+        if not self.flying:
+            self.flying = True  # before the take-off: one half done must still be landed
+            if self.autopilot == mavlink.MAV_AUTOPILOT_PX4:
+                self._take_off_px4()
+            else:
+                self._take_off_ardupilot()
+        self._next_tick = time.monotonic()
+        return self._observation()
+
+    def command(self, action: np.ndarray) -> None:
+        """Send the sticks as a velocity and yaw-rate set-point (see the module docstring)."""
+        action = np.clip(np.asarray(action, dtype=float), -1, 1)
+        if action.shape == (3,):
+            action = np.append(action, 0.0)
+        attitude = self._get("ATTITUDE")
+        yaw_enu = 0.0 if attitude is None else attitude_from_ned(attitude.roll, attitude.pitch, attitude.yaw)[2]
+        velocity, yaw_rate = stick_setpoint(action, yaw_enu, self.config)
+        self._send_velocity(velocity, yaw_rate)
+
+    def observe(self) -> Observation:
+        period = 1 / self.control_rate_hz
+        self._next_tick += period
+        delay = self._next_tick - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        elif delay < -period:  # a tick was missed: count from now rather than rush
+            self._next_tick = time.monotonic()
+        return self._observation()
+
+    def end_episode(self) -> None:
+        """Hover: the next episode starts in the air."""
+        self.command(np.zeros(4))
+
+    def land(self) -> None:
+        """Stop, land (``MAV_CMD_NAV_LAND``) and wait until disarmed (on a lost link, only one try)."""
+        self.command(np.zeros(4))
+        lost = self._link_age() > self.config.link_timeout_s
+        self._command(mavlink.MAV_CMD_NAV_LAND, retries=1 if lost else None)
+        self.flying = False
+        if not lost:
+            self._wait_for(lambda: not self._armed(), self.config.land_timeout_s, "to land and disarm")
+
+    def close(self) -> None:
+        """Land if flying (errors aside), stop the reader, close the link; safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self.flying:
+                self.land()
+        except VehicleError as exc:
+            log.warning("landing on close failed: %s", exc)
+        finally:
+            self._stop.set()
+            if self._reader.is_alive():
+                self._reader.join()
+            self._conn.close()
+
+    def describe(self) -> dict:
+        return {**super().describe(), "mavlink": asdict(self.config), "target": self.target,
+                "autopilot": self.autopilot, "granted": self.granted}
+
+    # -- the link --------------------------------------------------------------------------------------
+
+    def _connect(self) -> mavutil.mavfile:
+        c = self.config
+        # MAVLink 2 from the first byte, as SITL speaks: pymavlink picks the dialect by this variable (and sets it
+        # itself, process-wide, at the first MAVLink 2 byte it meets).
+        os.environ["MAVLINK20"] = "1"
+        try:
+            return mavutil.mavlink_connection(c.url, baud=c.baud, source_system=255, source_component=GCS_COMPONENT,
+                                              dialect="ardupilotmega", retries=max(1, round(c.connect_timeout_s / 0.5)),
+                                              reconnect_delay=0.5)
+        except (OSError, ValueError) as exc:
+            raise VehicleError(f"cannot open the MAVLink link {c.url}: {exc}") from None
+
+    def _read(self) -> None:
+        """Receive (skipping and counting bad data) and send our 1 Hz GCS heartbeat, until stopped."""
+        next_heartbeat = 0.0
+        while not self._stop.is_set():
+            if time.monotonic() >= next_heartbeat:
+                next_heartbeat = time.monotonic() + 1.0
+                self._send(lambda mav: mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                          mavlink.MAV_STATE_ACTIVE))
+            if self._eof or not self._conn.select(0.05):
+                self._stop.wait(0.05 if self._eof else 0)
+                continue
+            before = self._conn.mav.total_bytes_received
+            try:
+                while (msg := self._conn.recv_msg()) is not None:
+                    self._keep(msg)
+            except OSError:
+                self._eof = True
+            if self._conn.mav.total_bytes_received == before and self.config.url.startswith("tcp:"):
+                self._eof = True  # readable yet nothing came: the autopilot closed the connection
+
+    def _keep(self, msg: mavlink.MAVLink_message) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            self.bad_data += 1
+            return
+        with self._data:
+            if kind == "HEARTBEAT" and self._conn.probably_vehicle_heartbeat(msg):
+                if self.target is None:
+                    self.target, self.autopilot = (msg.get_srcSystem(), msg.get_srcComponent()), msg.autopilot
+                if (msg.get_srcSystem(), msg.get_srcComponent()) == self.target:
+                    self._latest[kind] = msg
+            elif kind == "COMMAND_ACK":
+                self._acks[msg.command] = msg
+            elif kind == "STATUSTEXT":
+                text = msg.text.rstrip("\0")
+                self.status_texts.append(text)
+                self._texts_heard += 1
+                log.info("%s says: %s", self.config.url, text)
+            elif self.target is not None and msg.get_srcSystem() == self.target[0]:
+                self._latest[kind] = msg
+            if self.target is not None and msg.get_srcSystem() == self.target[0]:
+                self._heard_at = time.monotonic()
+            self._data.notify_all()
+
+    def _send(self, write: object) -> None:
+        """One message out; the reader's heartbeats and our commands share the link."""
+        with self._send_lock:
+            try:
+                write(self._conn.mav)
+            except OSError:
+                self._eof = True
+
+    def _get(self, kind: str) -> object | None:
+        with self._data:
+            return self._latest.get(kind)
+
+    def _link_age(self) -> float:
+        with self._data:
+            return time.monotonic() - self._heard_at
+
+    def _where(self) -> str:
+        return f"the MAVLink vehicle at {self.config.url}"
+
+    def _wait_for(self, ready: object, timeout: float, what: str) -> None:
+        with self._data:
+            if not self._data.wait_for(lambda: ready() or self._eof, timeout):
+                raise VehicleError(f"{self._where()} took more than {timeout:g} s {what}")
+        if self._eof:
+            raise VehicleError(f"{self._where()} closed the connection while waiting {what}")
+
+    def _discover(self) -> None:
+        """Wait for the first vehicle HEARTBEAT: its system and component are our target."""
+        try:
+            self._wait_for(lambda: self.target is not None, self.config.connect_timeout_s, "to send a HEARTBEAT")
+        except VehicleError:
+            raise VehicleError(f"no HEARTBEAT from {self._where()} in {self.config.connect_timeout_s:g} s: is the "
+                               f"autopilot (or `mghdata emulate mavlink`) running there?") from None
+        log.info("%s: system %d component %d, autopilot %d", self.config.url, *self.target, self.autopilot)
+
+    def _command(self, command: int, *params: float, retries: int | None = None) -> int:
+        """Send a COMMAND_LONG until its COMMAND_ACK comes; the ACK's result (``MAV_RESULT``)."""
+        retries = self.config.retries if retries is None else retries
+        params = (list(params) + [0.0] * 7)[:7]
+        for confirmation in range(retries):
+            with self._data:
+                self._acks.pop(command, None)
+            self._send(lambda mav, c=confirmation: mav.command_long_send(*self.target, command, c, *params))
+            with self._data:
+                if self._data.wait_for(lambda: command in self._acks or self._eof, self.config.command_timeout_s):
+                    if command in self._acks:
+                        return self._acks[command].result
+            if self._eof:
+                break
+        raise VehicleError(f"{self._where()} did not acknowledge command {command} "
+                           f"({retries} tries, {self.config.command_timeout_s:g} s each)")
+
+    def _request_telemetry(self) -> None:
+        interval_us = 1e6 / self.config.telemetry_rate_hz
+        for kind in TELEMETRY:
+            result = self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, getattr(mavlink, f"MAVLINK_MSG_ID_{kind}"),
+                                   interval_us)
+            self.granted[kind] = result == mavlink.MAV_RESULT_ACCEPTED
+            if not self.granted[kind] and kind in _REQUIRED:
+                raise VehicleError(f"{self._where()} refused to send {kind} (MAV_RESULT {result})")
+
+    def _send_velocity(self, velocity_ned: np.ndarray, yaw_rate: float) -> None:
+        boot_ms = int(time.monotonic() * 1000) & 0xFFFFFFFF
+        self._send(lambda mav: mav.set_position_target_local_ned_send(
+            boot_ms, *self.target, mavlink.MAV_FRAME_LOCAL_NED, VELOCITY_YAW_RATE_MASK, 0, 0, 0,
+            *velocity_ned, 0, 0, 0, 0, yaw_rate))
+
+    # -- flying -----------------------------------------------------------------------------------------
+
+    def _armed(self) -> bool:
+        heartbeat = self._get("HEARTBEAT")
+        return heartbeat is not None and bool(heartbeat.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    def _altitude(self) -> float:
+        """Height above home, metres (GLOBAL_POSITION_INT, else the local position)."""
+        glob, local = self._get("GLOBAL_POSITION_INT"), self._get("LOCAL_POSITION_NED")
+        if glob is not None:
+            return glob.relative_alt / 1000
+        return -local.z if local is not None else -np.inf
+
+    def _until_accepted(self, what: str, send: object) -> None:
+        """Retry a command the autopilot refuses while it boots, logging its STATUSTEXT reasons."""
+        deadline = time.monotonic() + self.config.arm_timeout_s
+        while True:
+            heard = self._texts_heard
+            if send() == mavlink.MAV_RESULT_ACCEPTED:
+                return
+            fresh = min(self._texts_heard - heard, len(self.status_texts))
+            reasons = list(self.status_texts)[len(self.status_texts) - fresh:] or ["no reason given"]
+            log.warning("%s refused %s: %s", self._where(), what, "; ".join(reasons))
+            if time.monotonic() + self.config.arm_retry_s > deadline:
+                raise VehicleError(f"{self._where()} refused {what} for {self.config.arm_timeout_s:g} s: "
+                                   f"{'; '.join(dict.fromkeys(reasons))}")
+            time.sleep(self.config.arm_retry_s)
+
+    def _set_mode(self, custom_mode: int) -> int:
+        main, sub = (custom_mode >> 16 & 0xFF, custom_mode >> 24) if self.autopilot == mavlink.MAV_AUTOPILOT_PX4 \
+            else (custom_mode, 0)
+        return self._command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+
+    def _arm(self) -> int:
+        return self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+
+    def _take_off_ardupilot(self) -> None:
+        """GUIDED, arm (both retried while refused), MAV_CMD_NAV_TAKEOFF, wait for 95 % of the height."""
+        self._until_accepted("GUIDED", lambda: self._set_mode(ARDUPILOT_MODES["GUIDED"]))
+        self._until_accepted("arming", self._arm)
+        altitude = self.config.takeoff_altitude_m
+        result = self._command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude)
+        if result != mavlink.MAV_RESULT_ACCEPTED:
+            raise VehicleError(f"{self._where()} refused to take off (MAV_RESULT {result}): "
+                               f"{'; '.join(list(self.status_texts)[-3:])}")
+        self._wait_for(lambda: self._altitude() >= 0.95 * altitude, self.config.takeoff_timeout_s,
+                       f"to climb to {altitude:g} m")
+
+    def _take_off_px4(self) -> None:
+        """Stream hover set-points, OFFBOARD, arm, then climb by velocity set-points (best effort)."""
+        for _ in range(10):  # PX4 enters OFFBOARD only with set-points arriving (> 2 Hz)
+            self._send_velocity(np.zeros(3), 0.0)
+            time.sleep(0.1)
+        self._until_accepted("OFFBOARD", lambda: self._set_mode(PX4_OFFBOARD))
+        self._until_accepted("arming", self._arm)
+        altitude, deadline = self.config.takeoff_altitude_m, time.monotonic() + self.config.takeoff_timeout_s
+        while self._altitude() < 0.95 * altitude:
+            if time.monotonic() > deadline:
+                raise VehicleError(f"{self._where()} took more than {self.config.takeoff_timeout_s:g} s to climb "
+                                   f"to {altitude:g} m")
+            climb = min(self.config.max_speed_vertical, altitude - self._altitude())
+            self._send_velocity(np.array([0.0, 0.0, -climb]), 0.0)
+            time.sleep(0.1)
+        self._send_velocity(np.zeros(3), 0.0)
+
+    # -- observations ------------------------------------------------------------------------------------
+
+    def _observation(self) -> Observation:
+        age = self._link_age()
+        if self._eof or age > self.config.link_timeout_s:
+            why = "it closed the connection" if self._eof else f"nothing heard for {min(age, 1e9):.1f} s"
+            raise VehicleError(f"lost the link to {self._where()}: {why}")
+        with self._data:
+            latest = dict(self._latest)
+        att, local = latest.get("ATTITUDE"), latest.get("LOCAL_POSITION_NED")
+        attitude = None if att is None else attitude_from_ned(att.roll, att.pitch, att.yaw)
+        position = None if local is None else enu_from_ned([local.x, local.y, local.z]) + self.config.room_origin
+        rotation = rotation_from_rpy(*attitude) if attitude is not None else np.eye(3)
+        velocity = np.zeros(3) if local is None else rotation.T @ enu_from_ned([local.vx, local.vy, local.vz])
+        acceleration = self._acceleration(latest, attitude)
+        frames = []
+        if self._renderer is not None and position is not None:
+            frames.append(CameraFrame(time.time_ns(), self._renderer.render(self._camera, position, rotation)))
+        extras = {"bad_data": self.bad_data, "armed": self._armed()}
+        battery = latest.get("BATTERY_STATUS")
+        if battery is not None and battery.battery_remaining >= 0:
+            extras["battery_pct"] = float(battery.battery_remaining)
+        ext = latest.get("EXTENDED_SYS_STATE")
+        if ext is not None:
+            extras["landed_state"] = int(ext.landed_state)
+        state = np.concatenate([velocity, acceleration]).astype(np.float32)
+        return Observation(time.time_ns(), frames, state, position=position, attitude=attitude, extras=extras)
+
+    @staticmethod
+    def _acceleration(latest: dict, attitude: np.ndarray | None) -> np.ndarray:
+        """Body FLU acceleration: the IMU's FRD specific force turned to FLU, less gravity (zero at a hover)."""
+        imu, scaled = latest.get("HIGHRES_IMU"), latest.get("SCALED_IMU")
+        if imu is not None:
+            force = np.array([imu.xacc, -imu.yacc, -imu.zacc])
+        elif scaled is not None:
+            force = np.array([scaled.xacc, -scaled.yacc, -scaled.zacc]) * GRAVITY / 1000  # milli-g
+        else:
+            return np.zeros(3)
+        roll, pitch = (0.0, 0.0) if attitude is None else attitude[:2]
+        return force - rotation_from_rpy(roll, pitch, 0.0).T @ np.array([0.0, 0.0, GRAVITY])
