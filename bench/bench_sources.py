@@ -1,13 +1,14 @@
 """Real-flight sources on their emulators: control rate and jitter, video recorded, latency, recorder CPU.
 
-The emulator runs in its own process (``mghdata emulate tello``, 960x720 H.264 at 30 fps, SDK ports
-on 127.0.0.1) so the CPU figure is the recorder's alone: this process flies a random pilot through
-the safety guard for ``--seconds`` and records to MCAP. From the log: the control period's p50/p99
-(target: 5 Hz with p99 jitter under 20 ms), video access units and decoded frames per second
-(target: the full 30 fps), and the recorder's CPU in cores (target: under one). Command-to-state
-latency: the time from an ``rc`` command to the first state report that moves with it.
+Each emulator runs in its own process (``mghdata emulate tello``: 960x720 H.264 at 30 fps on the SDK
+ports of 127.0.0.1; ``mghdata emulate mavlink``: tcp 127.0.0.1:5760), so the CPU figure is the
+recorder's alone: this process flies a random pilot through the safety guard for ``--seconds`` and
+records to MCAP (the MAVLink vehicle with ``--camera render``). From the log: the control period's
+p50/p99 (target: 5 Hz with p99 jitter under 20 ms), video access units and camera frames per second
+(target: the Tello's full 30 fps), and the recorder's CPU in cores (target: under one). Command-to-
+state latency: from a forward command to the first telemetry that moves with it.
 
-Usage: python bench/bench_sources.py [--seconds 20] [--camera-size 960x720]
+Usage: python bench/bench_sources.py [--source tello,mavlink] [--seconds 20] [--camera-size 960x720]
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import sys
 import tempfile
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -28,57 +30,64 @@ from mghdata.log.reader import FlightLogReader
 from mghdata.log.schemas import TOPIC_ACTION, TOPIC_CAMERA, TOPIC_VIDEO
 from mghdata.pilots import RandomPilot
 from mghdata.recorder import RecordBudget, record
+from mghdata.vehicles.base import Vehicle
 from mghdata.vehicles.guard import guarded
+from mghdata.vehicles.mavlink import MavlinkConfig, MavlinkVehicle
 from mghdata.vehicles.tello import TelloConfig, TelloVehicle
 
 
-def _emulator(camera_size: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "mghdata.cli", "emulate", "tello", "--camera-size", camera_size]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    time.sleep(3.0)   # imports and the simulator's first render
+def _emulator(args: list[str]) -> subprocess.Popen:
+    proc = subprocess.Popen([sys.executable, "-m", "mghdata.cli", "emulate", *args], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    time.sleep(4.0)   # imports and the simulator's first render
     if proc.poll() is not None:
         raise SystemExit(f"the emulator did not start: {proc.stderr.read().decode()[-500:]}")
     return proc
 
 
-def _latency(config: TelloConfig, trials: int = 10) -> list[float]:
-    """Seconds from ``rc 0 60 0 0`` (forward) to the first state with forward speed, hovering in between."""
+def _latency(make: Callable[[], Vehicle], trials: int = 10) -> list[float]:
+    """Seconds from a forward command to the first observation with forward speed, hovering in between."""
     out = []
-    with TelloVehicle(config) as tello:
-        tello.start_episode()
+    with make() as vehicle:
+        vehicle.start_episode()
         for _ in range(trials):
-            tello.command(np.zeros(4))
-            time.sleep(1.5)
+            vehicle.command(np.zeros(4))
+            for _ in range(8):                      # 1.6 s of hover, commanded every tick
+                vehicle.observe()
+                vehicle.command(np.zeros(4))
             sent = time.monotonic()
-            tello.command(np.array([0.0, 0.6, 0.0, 0.0]))
+            vehicle.command(np.array([0.0, 0.6, 0.0, 0.0]))
             while time.monotonic() - sent < 2.0:
-                if tello.observe().state[0] >= 0.1:
+                if vehicle.observe().state[0] >= 0.1:
                     out.append(time.monotonic() - sent)
                     break
-        tello.land()
+                vehicle.command(np.array([0.0, 0.6, 0.0, 0.0]))
+        vehicle.land()
     return out
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seconds", type=float, default=20.0)
-    parser.add_argument("--camera-size", default="960x720")
-    args = parser.parse_args()
-    config = TelloConfig(host="127.0.0.1", local_host="127.0.0.1")
-    emulator = _emulator(args.camera_size)
+def measure(source: str, seconds: float, camera_size: str) -> dict:
+    if source == "tello":
+        config = TelloConfig(host="127.0.0.1", local_host="127.0.0.1")
+        emulator_args, make = ["tello", "--camera-size", camera_size], lambda: TelloVehicle(config)
+    else:
+        w, h = (int(v) for v in camera_size.split("x"))
+        mav = MavlinkConfig(url="tcp:127.0.0.1:5760", camera="render", camera_size=(w, h))
+        emulator_args, make = ["mavlink", "--url", "tcp:127.0.0.1:5760"], lambda: MavlinkVehicle(mav)
+    emulator = _emulator(emulator_args)
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            path = Path(tmp) / "tello.mcap"
+            path = Path(tmp) / f"{source}.mcap"
             cpu0, wall0 = os.times(), time.perf_counter()
-            with guarded(TelloVehicle(config)) as vehicle:
-                steps = int(args.seconds * config.control_rate_hz)   # one episode of that many control ticks
+            with guarded(make()) as vehicle:
+                steps = int(seconds * vehicle.control_rate_hz)   # one episode of that many control ticks
                 record(vehicle, RandomPilot(), path, RecordBudget(samples=steps, max_steps=steps), seed=1,
-                       source="tello", progress=False)
+                       source=source, progress=False)
             cpu1, wall = os.times(), time.perf_counter() - wall0
             times: dict[str, list[int]] = defaultdict(list)
             for m in FlightLogReader(path).messages():
                 times[m.topic].append(m.log_time_ns)
-        latency = _latency(config)
+        latency = _latency(make)
     finally:
         emulator.terminate()
         emulator.wait(timeout=10)
@@ -86,15 +95,24 @@ def main() -> None:
     period = np.diff(action_t)
     span = action_t[-1] - action_t[0]
     cpu = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system)
-    rows = [{"source": "tello (emulator)", "camera": args.camera_size, "seconds": round(span, 1),
-             "control_hz": round(len(period) / span, 2),
-             "period_p50_ms": round(float(np.percentile(period, 50)) * 1e3, 1),
-             "period_p99_ms": round(float(np.percentile(period, 99)) * 1e3, 1),
-             "jitter_p99_ms": round(float(np.percentile(np.abs(period - 0.2), 99)) * 1e3, 1),
-             "video_units_per_s": round(len(times[TOPIC_VIDEO]) / span, 1),
-             "frames_per_s": round(len(times[TOPIC_CAMERA]) / span, 1),
-             "recorder_cpu_cores": round(cpu / wall, 2),
-             "command_to_state_ms_mean": round(float(np.mean(latency)) * 1e3, 1) if latency else None}]
+    return {"source": f"{source} (emulator)", "camera": camera_size, "seconds": round(span, 1),
+            "control_hz": round(len(period) / span, 2),
+            "period_p50_ms": round(float(np.percentile(period, 50)) * 1e3, 1),
+            "period_p99_ms": round(float(np.percentile(period, 99)) * 1e3, 1),
+            "jitter_p99_ms": round(float(np.percentile(np.abs(period - 0.2), 99)) * 1e3, 1),
+            "video_units_per_s": round(len(times[TOPIC_VIDEO]) / span, 1),
+            "frames_per_s": round(len(times[TOPIC_CAMERA]) / span, 1),
+            "recorder_cpu_cores": round(cpu / wall, 2),
+            "command_to_state_ms_mean": round(float(np.mean(latency)) * 1e3, 1) if latency else None}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--source", default="tello,mavlink")
+    parser.add_argument("--seconds", type=float, default=20.0)
+    parser.add_argument("--camera-size", default="960x720")
+    args = parser.parse_args()
+    rows = [measure(source, args.seconds, args.camera_size) for source in args.source.split(",")]
     report("sources", rows, {"target": "5 Hz, p99 jitter < 20 ms, 30 fps at 960x720, < 1 core"})
 
 
