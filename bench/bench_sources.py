@@ -2,9 +2,11 @@
 
 Each emulator runs in its own process (``mghdata emulate tello``: 960x720 H.264 at 30 fps on the SDK
 ports of 127.0.0.1; ``mghdata emulate mavlink``: tcp 127.0.0.1:5760), so the CPU figure is the
-recorder's alone: this process flies a random pilot through the safety guard for ``--seconds`` and
-records to MCAP (the MAVLink vehicle with ``--camera render``). From the log: the control period's
-p50/p99 (target: 5 Hz with p99 jitter under 20 ms), video access units and camera frames per second
+recorder's alone: this process flies the expert pilot (towards the target, as ``record --pilot
+expert`` does) through the safety guard for ``--seconds`` and records to MCAP (the MAVLink vehicle
+with ``--camera render``). From the log: the control period's p50/p99 within episodes (a take-off
+between episodes is not a control period; episodes and safety events are counted so a reader sees
+them), target 5 Hz with p99 jitter under 20 ms; video access units and camera frames per second
 (target: the Tello's full 30 fps), and the recorder's CPU in cores (target: under one). Command-to-
 state latency: from a forward command to the first telemetry that moves with it.
 
@@ -27,8 +29,8 @@ import numpy as np
 
 from _common import report
 from mghdata.log.reader import FlightLogReader
-from mghdata.log.schemas import TOPIC_ACTION, TOPIC_CAMERA, TOPIC_VIDEO
-from mghdata.pilots import RandomPilot
+from mghdata.log.schemas import TOPIC_ACTION, TOPIC_CAMERA, TOPIC_EPISODE, TOPIC_SAFETY_EVENTS, TOPIC_VIDEO
+from mghdata.pilots import ExpertPilot
 from mghdata.recorder import RecordBudget, record
 from mghdata.vehicles.base import Vehicle
 from mghdata.vehicles.guard import guarded
@@ -81,22 +83,27 @@ def measure(source: str, seconds: float, camera_size: str) -> dict:
             cpu0, wall0 = os.times(), time.perf_counter()
             with guarded(make()) as vehicle:
                 steps = int(seconds * vehicle.control_rate_hz)   # one episode of that many control ticks
-                record(vehicle, RandomPilot(), path, RecordBudget(samples=steps, max_steps=steps), seed=1,
+                record(vehicle, ExpertPilot(), path, RecordBudget(samples=steps, max_steps=steps), seed=1,
                        source=source, progress=False)
             cpu1, wall = os.times(), time.perf_counter() - wall0
             times: dict[str, list[int]] = defaultdict(list)
+            starts = []
             for m in FlightLogReader(path).messages():
                 times[m.topic].append(m.log_time_ns)
+                if m.topic == TOPIC_EPISODE and m.json().get("event") == "start":
+                    starts.append(m.log_time_ns)
         latency = _latency(make)
     finally:
         emulator.terminate()
         emulator.wait(timeout=10)
-    action_t = np.array(times[TOPIC_ACTION]) / 1e9
-    period = np.diff(action_t)
-    span = action_t[-1] - action_t[0]
+    action_ns = np.array(times[TOPIC_ACTION])
+    episode = np.searchsorted(np.array(starts), action_ns, side="right")
+    period = (np.diff(action_ns) / 1e9)[np.diff(episode) == 0]   # within an episode only
+    span = (action_ns[-1] - action_ns[0]) / 1e9
     cpu = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system)
     return {"source": f"{source} (emulator)", "camera": camera_size, "seconds": round(span, 1),
-            "control_hz": round(len(period) / span, 2),
+            "episodes": len(starts), "safety_events": len(times[TOPIC_SAFETY_EVENTS]),
+            "control_hz": round(1 / float(np.mean(period)), 2),
             "period_p50_ms": round(float(np.percentile(period, 50)) * 1e3, 1),
             "period_p99_ms": round(float(np.percentile(period, 99)) * 1e3, 1),
             "jitter_p99_ms": round(float(np.percentile(np.abs(period - 0.2), 99)) * 1e3, 1),

@@ -101,6 +101,31 @@ def test_arming_refused_until_ready_then_takeoff_and_velocity_setpoints(fly: Cal
     assert not emu.armed and emu.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
 
 
+def test_each_episode_starts_at_the_episode_start_facing_the_target(fly: Callable) -> None:
+    _, craft = fly()
+    goal = np.array(craft.config.episode_start)
+    obs = craft.start_episode()
+    assert np.linalg.norm(obs.position - goal) < 0.2 and abs(obs.attitude[2]) < np.radians(12)
+    for _ in range(8):  # 1.6 s right, down and turning clockwise
+        craft.command(np.array([0.8, 0.0, -0.3, 0.6]))
+        obs = craft.observe()
+    assert obs.position[1] < goal[1] - 0.5 and obs.attitude[2] < -np.radians(30)
+    craft.end_episode()
+    obs = craft.start_episode()
+    assert np.linalg.norm(obs.position - goal) < 0.2 and abs(obs.attitude[2]) < np.radians(12)
+
+
+def test_without_an_episode_start_an_episode_starts_where_the_vehicle_is(fly: Callable) -> None:
+    _, craft = fly(vehicle={"episode_start": None})
+    obs = craft.start_episode()
+    assert obs.position[:2] == pytest.approx([0.5, 0.0], abs=0.05)  # above home, where it took off
+    for _ in range(5):
+        craft.command(np.array([0.0, 0.8, 0.0, 0.0]))
+        obs = craft.observe()
+    craft.end_episode()
+    assert craft.start_episode().position[0] > obs.position[0] - 0.1
+
+
 def test_the_recorder_logs_a_guarded_flight_with_the_rendered_camera(fly: Callable, tmp_path) -> None:
     _, craft = fly(vehicle={"camera": "render", "camera_size": (80, 60)})
     path = tmp_path / "mavlink.mcap"

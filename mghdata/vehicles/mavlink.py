@@ -83,6 +83,14 @@ class MavlinkConfig:
     """Take-off height above home (the QuadRoom is 2.5 m high)."""
     takeoff_timeout_s: float = 20.0
     land_timeout_s: float = 30.0
+    episode_start: tuple[float, float, float] | None = (1.0, 0.0, 1.1)
+    """The QuadRoom position (ENU) each episode starts from, facing the target (+x): after the take-off and
+    between episodes the vehicle flies there by velocity set-points, as a pilot repositions between runs. The
+    default is 0.5 m in front of home at the take-off height, inside the geofence. ``None``: start where it is."""
+    start_tolerance_m: float = 0.15
+    """How near ``episode_start`` (and within 10 degrees of its heading) counts as there."""
+    start_timeout_s: float = 20.0
+    """Seconds to reach ``episode_start``; the episode starts where the vehicle is after that, with a warning."""
     telemetry_rate_hz: float = 10.0
     link_timeout_s: float = 1.0
     """Seconds without a message from the vehicle after which the link counts as lost."""
@@ -123,7 +131,8 @@ class MavlinkVehicle(Vehicle):
     """An autopilot flown by velocity set-points; connecting and the handshake happen on construction.
 
     Episodes are flown back to back in the air: ``start_episode`` takes off only when
-    on the ground and ``end_episode`` hovers; ``land()`` or ``close()`` bring it down.
+    on the ground, then flies to ``episode_start``; ``end_episode`` hovers; ``land()`` or
+    ``close()`` bring it down.
     ``bad_data`` counts what the parser skipped (garbage, truncated frames, bad CRCs).
     """
 
@@ -170,6 +179,8 @@ class MavlinkVehicle(Vehicle):
                 self._take_off_px4()
             else:
                 self._take_off_ardupilot()
+        if self.config.episode_start is not None:
+            self._fly_to_start()
         self._next_tick = time.monotonic()
         return self._observation()
 
@@ -416,9 +427,31 @@ class MavlinkVehicle(Vehicle):
             time.sleep(0.1)
         self._send_velocity(np.zeros(3), 0.0)
 
+    def _fly_to_start(self) -> None:
+        """Fly to ``episode_start`` facing +x: proportional velocity and yaw-rate set-points at 10 Hz."""
+        c = self.config
+        goal, deadline = np.asarray(c.episode_start, dtype=float), time.monotonic() + c.start_timeout_s
+        while time.monotonic() < deadline:
+            obs = self._observation(render=False)
+            if obs.position is None or obs.attitude is None:
+                time.sleep(0.1)
+                continue
+            error, yaw = goal - obs.position, float(obs.attitude[2])  # ENU yaw; the goal's is 0
+            if np.linalg.norm(error) < c.start_tolerance_m and abs(yaw) < np.radians(10):
+                break
+            velocity = np.clip(1.2 * error, -0.6 * c.max_speed_horizontal, 0.6 * c.max_speed_horizontal)
+            velocity[2] = np.clip(velocity[2], -0.6 * c.max_speed_vertical, 0.6 * c.max_speed_vertical)
+            yaw_rate_cw = float(np.clip(1.5 * yaw, -c.max_yaw_rate / 2, c.max_yaw_rate / 2))  # ENU ccw -> cw
+            self._send_velocity(enu_from_ned(velocity), yaw_rate_cw)
+            time.sleep(0.1)
+        else:
+            log.warning("%s did not reach the episode start %s in %g s; starting where it is", self._where(),
+                        c.episode_start, c.start_timeout_s)
+        self._send_velocity(np.zeros(3), 0.0)
+
     # -- observations ------------------------------------------------------------------------------------
 
-    def _observation(self) -> Observation:
+    def _observation(self, render: bool = True) -> Observation:
         age = self._link_age()
         if self._eof or age > self.config.link_timeout_s:
             why = "it closed the connection" if self._eof else f"nothing heard for {min(age, 1e9):.1f} s"
@@ -432,7 +465,7 @@ class MavlinkVehicle(Vehicle):
         velocity = np.zeros(3) if local is None else rotation.T @ enu_from_ned([local.vx, local.vy, local.vz])
         acceleration = self._acceleration(latest, attitude)
         frames = []
-        if self._renderer is not None and position is not None:
+        if render and self._renderer is not None and position is not None:
             frames.append(CameraFrame(time.time_ns(), self._renderer.render(self._camera, position, rotation)))
         extras = {"bad_data": self.bad_data, "armed": self._armed()}
         battery = latest.get("BATTERY_STATUS")
