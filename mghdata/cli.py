@@ -236,8 +236,10 @@ def emulate_mavlink(
                                                      "(SITL: ~18).")] = 0.0,
     drop_after: Annotated[float | None, typer.Option(help="Go silent after this many seconds (a lost "
                                                           "link).")] = None,
+    autopilot: Annotated[str, typer.Option(help="ardupilot (ArduCopter: GUIDED, NAV_TAKEOFF) or px4 (OFFBOARD, "
+                                                "PX4 modes).")] = "ardupilot",
 ) -> None:
-    """An ArduCopter on this machine until Ctrl-C: MAVLink 2 over TCP, flown by the QuadRoom physics.
+    """An ArduCopter (or a PX4) on this machine until Ctrl-C: MAVLink 2 over TCP, flown by the QuadRoom physics.
 
     Example: `mghdata emulate mavlink`, then in another terminal `mghdata record --source mavlink --pilot random
     --duration 20 -o flights/emulated.mcap` (or `mavproxy.py --master tcp:127.0.0.1:5760`)
@@ -254,9 +256,10 @@ def emulate_mavlink(
         raise BadArgumentError(f"--arm-ready and --origin-delay must be at least 0, got {arm_ready} and "
                                f"{origin_delay}")
     config = MavlinkEmulatorConfig(host=host, port=int(port), arm_ready_s=arm_ready, origin_s=origin_delay,
-                                   drop_after_s=drop_after)
+                                   drop_after_s=drop_after, autopilot=autopilot)
     with MavlinkEmulator(config) as emulator:
-        typer.echo(f"MAVLink emulator (ArduCopter, system 1) on {emulator.url}; Ctrl-C stops it")
+        name = "PX4" if autopilot == "px4" else "ArduCopter"
+        typer.echo(f"MAVLink emulator ({name}, system 1) on {emulator.url}; Ctrl-C stops it")
         while True:
             time.sleep(1)
 

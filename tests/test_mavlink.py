@@ -18,7 +18,7 @@ from mghdata.log.reader import FlightLogReader
 from mghdata.pilots import RandomPilot
 from mghdata.recorder import RecordBudget, record
 from mghdata.vehicles.guard import guarded
-from mghdata.vehicles.mavlink import MavlinkConfig, MavlinkVehicle, mavlink, mavutil
+from mghdata.vehicles.mavlink import PX4_OFFBOARD, MavlinkConfig, MavlinkVehicle, mavlink, mavutil
 
 
 @pytest.fixture(autouse=True)
@@ -200,3 +200,36 @@ def test_record_source_mavlink_from_the_command_line(tmp_path) -> None:
     assert result.exit_code == 0, result.output
     topics = Counter(m.topic for m in FlightLogReader(path).messages())
     assert topics["/pilot/action"] == 3 and topics["/camera/image"] == 4
+
+
+def test_a_px4_flies_in_offboard_and_lands(fly: Callable) -> None:
+    emu, craft = fly(autopilot="px4", arm_ready_s=0.5)
+    assert craft.autopilot == mavlink.MAV_AUTOPILOT_PX4
+    obs = craft.start_episode()  # set-points stream, OFFBOARD, arm (retried), climb, fly to the episode start
+    assert emu.armed and emu.mode == PX4_OFFBOARD
+    assert np.linalg.norm(obs.position - np.array(craft.config.episode_start)) < 0.2
+    for _ in range(8):
+        craft.command(np.array([0.0, 0.6, 0.0, 0.0]))
+        obs = craft.observe()
+    assert obs.position[0] > craft.config.episode_start[0] + 0.5
+    craft.land()
+    assert not emu.armed and emu.mode == emu.flavour.modes["AUTO.LAND"]
+
+
+def test_a_px4_refuses_offboard_without_set_points_and_falls_back_when_they_stop(fly: Callable) -> None:
+    with MavlinkEmulator(MavlinkEmulatorConfig(port=0, autopilot="px4")) as emu:
+        conn = mavutil.mavlink_connection(emu.url, source_system=255, dialect="ardupilotmega")
+        try:
+            heartbeat = conn.wait_heartbeat(timeout=3)
+            assert heartbeat.autopilot == mavlink.MAV_AUTOPILOT_PX4 and mavutil.mode_string_v10(heartbeat) == "MANUAL"
+            conn.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
+                                       mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0, 0, 0, 0, 0)
+            ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=2)
+            assert ack.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        finally:
+            conn.close()
+    emu, craft = fly(autopilot="px4")
+    craft.start_episode()
+    time.sleep(1.5)  # no set-points: PX4's offboard-loss failsafe
+    assert emu.mode == emu.flavour.modes["AUTO.LOITER"] and emu.armed
+    assert any("no offboard" in text for text in craft.status_texts)

@@ -12,6 +12,13 @@ and lapse after 3 s as ArduCopter's do. The SimQuad's sticks are themselves body
 velocity set-points, so a set-point maps exactly to sticks (velocity / the stick's top
 speed); the take-off and landing climb by a P-controller on height.
 
+``autopilot="px4"`` is a PX4 instead, as far as a ground station sees: its HEARTBEAT says
+PX4 with PX4's custom modes (main mode in bits 16-23, sub mode in 24-31), OFFBOARD is
+accepted only while set-points stream (one within 0.5 s) and is the mode that flies them,
+an armed OFFBOARD vehicle on the floor climbs when a set-point asks it up (PX4 has no
+take-off in OFFBOARD), set-points that stop for 1 s in the air fall back to AUTO.LOITER
+(PX4's offboard-loss failsafe), and ``MAV_CMD_NAV_LAND`` is AUTO.LAND.
+
 Home, the local frame's origin, is where it starts: on the floor at (0.5, 0) of the
 room, facing the target wall, and the room's x is east (heading 90°); so the local NED
 position is ``(y, x, -z)`` of the room position less home's. One client at a time; a new
@@ -34,13 +41,45 @@ import numpy as np
 from mghdata.errors import BadArgumentError
 from mghdata.sim.quad import GRAVITY, QuadDynamics
 from mghdata.sim.room import rotation_from_rpy
-from mghdata.vehicles.mavlink import ARDUPILOT_MODES, enu_from_ned, mavlink
+from mghdata.vehicles.mavlink import ARDUPILOT_MODES, PX4_OFFBOARD, enu_from_ned, mavlink
 from mghdata.vehicles.sim import SimConfig
 
 _TICK_S = 0.01
-_MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "BRAKE": 17,
-          **ARDUPILOT_MODES}
-_NEEDS_POSITION = {_MODES[m] for m in ("AUTO", "GUIDED", "LOITER", "RTL", "BRAKE")}
+
+
+def _px4(main: int, sub: int = 0) -> int:
+    return main << 16 | sub << 24
+
+
+@dataclass(frozen=True)
+class _Flavour:
+    """What differs between the autopilots, as a ground station sees it: names of custom modes and roles."""
+
+    autopilot: int
+    modes: dict[str, int]
+    start: str
+    """The mode at boot."""
+    setpoints: str
+    """The mode that flies set-points."""
+    land: str
+    needs_position: tuple[str, ...]
+    failsafe: str | None = None
+    """The mode set-points falling silent for ``_OFFBOARD_LOSS_S`` in the air switch to (PX4's offboard loss)."""
+
+
+_FLAVOURS = {
+    "ardupilot": _Flavour(mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                          {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6,
+                           "BRAKE": 17, **ARDUPILOT_MODES},
+                          "STABILIZE", "GUIDED", "LAND", ("AUTO", "GUIDED", "LOITER", "RTL", "BRAKE")),
+    "px4": _Flavour(mavlink.MAV_AUTOPILOT_PX4,
+                    {"MANUAL": _px4(1), "ALTCTL": _px4(2), "POSCTL": _px4(3), "AUTO.LOITER": _px4(4, 3),
+                     "AUTO.RTL": _px4(4, 5), "AUTO.LAND": _px4(4, 6), "OFFBOARD": PX4_OFFBOARD},
+                    "MANUAL", "OFFBOARD", "AUTO.LAND", ("POSCTL", "AUTO.LOITER", "AUTO.RTL", "OFFBOARD"),
+                    failsafe="AUTO.LOITER"),
+}
+_OFFBOARD_LOSS_S = 1.0
+_OFFBOARD_STREAM_S = 0.5
 _HOME = (-35.363261, 149.165230, 584.0)  # ArduPilot SITL's default home (CMAC), degrees and metres AMSL
 _EARTH_RADIUS_M = 6_378_137.0
 _DEFAULT_RATE_HZ = 4.0   # an interval of 0 asks for "the default rate"
@@ -64,6 +103,8 @@ class MavlinkEmulatorConfig:
 
     host: str = "127.0.0.1"
     port: int = 5760
+    autopilot: str = "ardupilot"
+    """``ardupilot`` (ArduCopter) or ``px4``: the heartbeat, the custom modes and how set-points fly."""
     """TCP port (0: any free one, see ``MavlinkEmulator.port``)."""
     origin_s: float = 0.0
     """Seconds after start before the EKF origin is set: LOCAL_POSITION_NED and GUIDED wait for it (SITL: ~18)."""
@@ -81,19 +122,25 @@ class MavlinkEmulatorConfig:
     sim: SimConfig = field(default_factory=SimConfig)
     seed: int | None = None
 
+    def __post_init__(self) -> None:
+        if self.autopilot not in _FLAVOURS:
+            raise BadArgumentError(f"autopilot must be one of {', '.join(_FLAVOURS)}, got {self.autopilot!r}")
+
 
 class MavlinkEmulator:
     """The emulated autopilot; ``start()``/``stop()`` or a ``with`` block run it in a background thread."""
 
     def __init__(self, config: MavlinkEmulatorConfig = MavlinkEmulatorConfig()) -> None:
         self.config = config
+        self.flavour = _FLAVOURS[config.autopilot]
         spec = config.sim
         self.dynamics = QuadDynamics(spec.quad, np.random.default_rng(config.seed))
         self.home = np.array([0.5, 0.0, spec.quad.radius])
         """The room position (ENU) of the local origin."""
         self.dynamics.reset(self.home, 0.0)
         self.armed = False
-        self.mode = _MODES["STABILIZE"]
+        self.mode = self.flavour.modes[self.flavour.start]
+        """The custom mode, in the autopilot's own numbers."""
         self.landed_state = mavlink.MAV_LANDED_STATE_ON_GROUND
         self.bad_data = 0
         self.messages_received = 0
@@ -102,6 +149,7 @@ class MavlinkEmulator:
         self._due: dict[str, float] = {}
         self._takeoff_z: float | None = None
         self._setpoint: tuple[float, np.ndarray] | None = None   # (monotonic time, sticks)
+        self._setpoint_heard = -np.inf   # monotonic time of the newest set-point, flown or not
         self._battery = 100.0
         self._stop = threading.Event()
         self._wire = threading.Lock()   # the client socket: the loop's sends and inject()
@@ -277,11 +325,12 @@ class MavlinkEmulator:
         if c == mavlink.MAV_CMD_DO_SET_MODE:
             if not int(p[0]) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return mavlink.MAV_RESULT_UNSUPPORTED
-            return self._set_mode(int(p[1]))
+            px4 = self.flavour.autopilot == mavlink.MAV_AUTOPILOT_PX4
+            return self._set_mode(_px4(int(p[1]), int(p[2])) if px4 else int(p[1]))
         if c == mavlink.MAV_CMD_NAV_TAKEOFF:
             return self._take_off(p[6])
         if c == mavlink.MAV_CMD_NAV_LAND:
-            return self._set_mode(_MODES["LAND"])
+            return self._set_mode(self._mode_of("land"))
         return mavlink.MAV_RESULT_UNSUPPORTED
 
     def _set_interval(self, name: str | None, interval_us: float) -> int:
@@ -319,20 +368,31 @@ class MavlinkEmulator:
         self.armed, self._takeoff_z, self._setpoint = False, None, None
         self._statustext("Disarming motors", mavlink.MAV_SEVERITY_INFO)
 
+    def _mode_of(self, role: str) -> int:
+        """The custom mode of a role of the flavour: ``setpoints``, ``land``, ``failsafe``."""
+        return self.flavour.modes[getattr(self.flavour, role)]
+
     def _set_mode(self, custom_mode: int) -> int:
-        if custom_mode not in _MODES.values():
+        f = self.flavour
+        if custom_mode not in f.modes.values():
             return mavlink.MAV_RESULT_UNSUPPORTED
-        if custom_mode in _NEEDS_POSITION and self._elapsed() < self.config.origin_s:
+        if custom_mode in {f.modes[m] for m in f.needs_position} and self._elapsed() < self.config.origin_s:
             self._statustext("Mode change failed: requires position")
             return mavlink.MAV_RESULT_FAILED
+        streaming = time.monotonic() - self._setpoint_heard < _OFFBOARD_STREAM_S
+        if f.autopilot == mavlink.MAV_AUTOPILOT_PX4 and custom_mode == self._mode_of("setpoints") and not streaming:
+            self._statustext("Switching to Offboard is currently not possible")
+            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
         self.mode, self._setpoint = custom_mode, None
-        if custom_mode == _MODES["LAND"] and self.landed_state != mavlink.MAV_LANDED_STATE_ON_GROUND:
+        if custom_mode == self._mode_of("land") and self.landed_state != mavlink.MAV_LANDED_STATE_ON_GROUND:
             self._takeoff_z = None
             self.landed_state = mavlink.MAV_LANDED_STATE_LANDING
         return mavlink.MAV_RESULT_ACCEPTED
 
     def _take_off(self, altitude: float) -> int:
-        if not self.armed or self.mode != _MODES["GUIDED"]:
+        if self.flavour.autopilot == mavlink.MAV_AUTOPILOT_PX4:  # AUTO.TAKEOFF is not emulated: climb in OFFBOARD
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        if not self.armed or self.mode != self._mode_of("setpoints"):
             self._statustext("Takeoff: " + ("not armed" if not self.armed else "not in GUIDED"))
             return mavlink.MAV_RESULT_FAILED
         if self.landed_state != mavlink.MAV_LANDED_STATE_ON_GROUND:
@@ -343,9 +403,13 @@ class MavlinkEmulator:
         return mavlink.MAV_RESULT_ACCEPTED
 
     def _velocity_setpoint(self, msg: mavlink.MAVLink_message) -> None:
-        """A velocity (and yaw-rate) set-point in GUIDED -> the sticks that fly it (see the module docstring)."""
+        """A velocity (and yaw-rate) set-point in GUIDED or OFFBOARD -> the sticks that fly it (see above)."""
+        self._setpoint_heard = time.monotonic()
         flying = (mavlink.MAV_LANDED_STATE_IN_AIR, mavlink.MAV_LANDED_STATE_TAKEOFF)
-        if self.mode != _MODES["GUIDED"] or self.landed_state not in flying or msg.type_mask & _VELOCITY_IGNORED:
+        if self.flavour.autopilot == mavlink.MAV_AUTOPILOT_PX4 and self.armed and msg.vz < 0:
+            flying += (mavlink.MAV_LANDED_STATE_ON_GROUND,)  # OFFBOARD takes off when asked up
+        if self.mode != self._mode_of("setpoints") or self.landed_state not in flying \
+                or msg.type_mask & _VELOCITY_IGNORED:
             return
         quad, d = self.config.sim.quad, self.dynamics
         world = enu_from_ned([msg.vx, msg.vy, msg.vz])
@@ -380,6 +444,11 @@ class MavlinkEmulator:
             command[2] = -np.clip(2.0 * (d.position[2] - ground) + 0.2, 0, climb)
         elif self._setpoint is not None and time.monotonic() - self._setpoint[0] < _SETPOINT_TIMEOUT_S:
             command = self._setpoint[1]
+        lapsed = time.monotonic() - self._setpoint_heard > _OFFBOARD_LOSS_S
+        if self.flavour.failsafe and self.mode == self._mode_of("setpoints") and lapsed \
+                and self.landed_state == mavlink.MAV_LANDED_STATE_IN_AIR:
+            self._statustext("Failsafe enabled: no offboard")
+            self.mode, self._setpoint, command = self._mode_of("failsafe"), None, np.zeros(4)
         d.command = command
         d.advance(dt)
         room, r = spec.room, spec.quad.radius  # the walls stop it
@@ -397,9 +466,9 @@ class MavlinkEmulator:
         base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
         if self.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-        if self.mode in _NEEDS_POSITION:
+        if self.mode in {self.flavour.modes[m] for m in self.flavour.needs_position}:
             base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-        self._mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, base, self.mode,
+        self._mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, self.flavour.autopilot, base, self.mode,
                                  mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY)
 
     def _telemetry(self, name: str) -> None:
