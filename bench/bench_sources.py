@@ -8,7 +8,8 @@ with ``--camera render``). From the log: the control period's p50/p99 within epi
 between episodes is not a control period; episodes and safety events are counted so a reader sees
 them), target 5 Hz with p99 jitter under 20 ms; video access units and camera frames per second
 (target: the Tello's full 30 fps), and the recorder's CPU in cores (target: under one). Command-to-
-state latency: from a forward command to the first telemetry that moves with it.
+state latency: from a forward command to the first telemetry that moves with it, with the vehicle
+polled at 20 Hz (at the 5 Hz control rate the answer could only be a multiple of 200 ms).
 
 Usage: python bench/bench_sources.py [--source tello,mavlink] [--seconds 20] [--camera-size 960x720]
 """
@@ -23,6 +24,7 @@ import tempfile
 import time
 from collections import defaultdict
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -47,14 +49,17 @@ def _emulator(args: list[str]) -> subprocess.Popen:
     return proc
 
 
-def _latency(make: Callable[[], Vehicle], trials: int = 10) -> list[float]:
+LATENCY_POLL_HZ = 20.0
+
+
+def _latency(make: Callable[[float], Vehicle], trials: int = 10) -> list[float]:
     """Seconds from a forward command to the first observation with forward speed, hovering in between."""
     out = []
-    with make() as vehicle:
+    with make(LATENCY_POLL_HZ) as vehicle:
         vehicle.start_episode()
         for _ in range(trials):
             vehicle.command(np.zeros(4))
-            for _ in range(8):                      # 1.6 s of hover, commanded every tick
+            for _ in range(int(1.6 * LATENCY_POLL_HZ)):   # 1.6 s of hover, commanded every tick
                 vehicle.observe()
                 vehicle.command(np.zeros(4))
             sent = time.monotonic()
@@ -71,11 +76,17 @@ def _latency(make: Callable[[], Vehicle], trials: int = 10) -> list[float]:
 def measure(source: str, seconds: float, camera_size: str) -> dict:
     if source == "tello":
         config = TelloConfig(host="127.0.0.1", local_host="127.0.0.1")
-        emulator_args, make = ["tello", "--camera-size", camera_size], lambda: TelloVehicle(config)
+        emulator_args = ["tello", "--camera-size", camera_size]
+
+        def make(rate_hz: float = config.control_rate_hz) -> Vehicle:
+            return TelloVehicle(replace(config, control_rate_hz=rate_hz))
     else:
         w, h = (int(v) for v in camera_size.split("x"))
         mav = MavlinkConfig(url="tcp:127.0.0.1:5760", camera="render", camera_size=(w, h))
-        emulator_args, make = ["mavlink", "--url", "tcp:127.0.0.1:5760"], lambda: MavlinkVehicle(mav)
+        emulator_args = ["mavlink", "--url", "tcp:127.0.0.1:5760"]
+
+        def make(rate_hz: float = mav.control_rate_hz) -> Vehicle:
+            return MavlinkVehicle(replace(mav, control_rate_hz=rate_hz))
     emulator = _emulator(emulator_args)
     try:
         with tempfile.TemporaryDirectory() as tmp:
