@@ -31,3 +31,7 @@ class OutputExistsError(MghdataError):
 
 class VehicleError(MghdataError):
     """A vehicle could not be reached or dropped its link."""
+
+
+class LinkLostError(VehicleError):
+    """A vehicle that was answering fell silent (no state or telemetry within its link timeout)."""

@@ -8,7 +8,10 @@ of the paper's 2K/5K/8K/10K datasets. Ctrl-C and SIGTERM stop after the tick in 
 and close the file cleanly; the episode in progress ends with outcome ``interrupted``.
 Behind a safety guard, its events go to ``/safety/events``; an episode it lands ends
 with outcome ``safety``, a grounding ends the recording, and Ctrl-C lands the
-vehicle before the file is closed.
+vehicle before the file is closed. A lost link (``LinkLostError``) or another vehicle
+failure (``VehicleError``) ends the episode with outcome ``link_lost`` / ``vehicle_error``
+and an event of that name on ``/safety/events``, closes the file with everything captured
+so far, and is raised on.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ import numpy as np
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from mghdata import __version__
-from mghdata.errors import BadArgumentError
+from mghdata.errors import BadArgumentError, LinkLostError, VehicleError
 from mghdata.log.reader import decode_image
 from mghdata.log.schemas import TOPIC_ACTION, TOPIC_DETECTION, TOPIC_EPISODE, TOPIC_SAFETY_EVENTS, TOPIC_STATE
 from mghdata.log.writer import FlightLogWriter, encode_image
@@ -220,6 +223,12 @@ def record(vehicle: Vehicle, pilot: Pilot, path: str | Path, budget: RecordBudge
                 recorder.episode_event(t, episode, "end", outcome="interrupted")
                 summary.outcomes["interrupted"] += 1
                 summary.episodes += 1
+        except VehicleError as exc:
+            kind = "link_lost" if isinstance(exc, LinkLostError) else "vehicle_error"
+            recorder.safety_events([{"event": kind, "time_ns": t, "detail": {"error": str(exc)}}], episode)
+            if in_progress:
+                recorder.episode_event(t, episode, "end", outcome=kind)
+            raise
         finally:
             pilot.close()
         if summary.interrupted and guard is not None:

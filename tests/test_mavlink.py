@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from mghdata.emulators.mavlink import MavlinkEmulator, MavlinkEmulatorConfig
-from mghdata.errors import VehicleError
+from mghdata.errors import LinkLostError, VehicleError
 from mghdata.log.reader import FlightLogReader
 from mghdata.pilots import RandomPilot
 from mghdata.recorder import RecordBudget, record
@@ -233,3 +233,17 @@ def test_a_px4_refuses_offboard_without_set_points_and_falls_back_when_they_stop
     time.sleep(1.5)  # no set-points: PX4's offboard-loss failsafe
     assert emu.mode == emu.flavour.modes["AUTO.LOITER"] and emu.armed
     assert any("no offboard" in text for text in craft.status_texts)
+
+
+def test_a_link_lost_mid_recording_is_logged_and_the_file_stays_valid(fly: Callable, tmp_path) -> None:
+    _, craft = fly(vehicle={"camera": "render", "camera_size": (80, 60)}, drop_after_s=4.0)
+    path = tmp_path / "dropped.mcap"
+    with pytest.raises(LinkLostError, match="lost the link"):
+        record(guarded(craft), RandomPilot(), path, RecordBudget(duration=30), seed=1, source="mavlink",
+               progress=False)
+    messages = list(FlightLogReader(path).messages())
+    assert sum(m.topic == "/pilot/action" for m in messages) >= 3
+    events = [m.json() for m in messages if m.topic == "/safety/events"]
+    assert events[-1]["event"] == "link_lost" and "nothing heard" in events[-1]["detail"]["error"]
+    ends = [m.json() for m in messages if m.topic == "/episode" and m.json()["event"] == "end"]
+    assert ends[-1]["outcome"] == "link_lost"

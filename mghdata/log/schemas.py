@@ -77,10 +77,13 @@ JSON_SCHEMAS: dict[str, dict] = {
         "properties": {
             "episode": {"type": "integer"},
             "event": {"enum": ["start", "end"]},
-            "outcome": {"enum": ["success", "collision", "timeout", "interrupted", "safety", "win", "draw", "loss"],
+            "outcome": {"enum": ["success", "collision", "timeout", "interrupted", "safety", "link_lost",
+                                 "vehicle_error", "win", "draw", "loss"],
                         "description": "quadcopter: success, collision, safety (the safety guard landed it, see "
-                                       "/safety/events); tactical: win, draw, loss (paper 001 §5.2); any: timeout "
-                                       "(horizon), interrupted (Ctrl-C)"},
+                                       "/safety/events), link_lost (the vehicle fell silent) or "
+                                       "vehicle_error (it failed otherwise; both end the recording); "
+                                       "tactical: win, draw, loss (paper 001 §5.2); any: timeout (horizon), "
+                                       "interrupted (Ctrl-C)"},
             "steps": {"type": "integer"},
             "seed": {"type": ["integer", "null"]},
             "scenario": {"type": "string", "description": "tactical: the scenario's name"},
@@ -96,12 +99,14 @@ JSON_SCHEMAS: dict[str, dict] = {
         "title": "mghdata.SafetyEvent",
         "description": "A safety guard trigger: geofence, battery or emergency_land (the vehicle landed), watchdog "
                        "(no fresh command: hover), or a limit that started acting (action_limit, speed_limit, "
-                       "rate_limit). The episode and step are those of the observation it came with.",
+                       "rate_limit); from the recorder, link_lost or vehicle_error (the vehicle fell silent or "
+                       "failed; detail.error says how, and the recording ends). The episode and step are those of "
+                       "the observation it came with.",
         "type": "object",
         "properties": {
             **_tick,
             "event": {"enum": ["geofence", "watchdog", "battery", "emergency_land", "action_limit", "speed_limit",
-                               "rate_limit"]},
+                               "rate_limit", "link_lost", "vehicle_error"]},
             "detail": {"type": "object", "description": "what tripped it (SI units) and the response: hover, land "
                                                         "or limit"},
         },

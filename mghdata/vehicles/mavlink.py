@@ -37,7 +37,7 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mghdata.errors import BadArgumentError, VehicleError
+from mghdata.errors import BadArgumentError, LinkLostError, VehicleError
 from mghdata.sim.quad import GRAVITY
 from mghdata.sim.room import CameraSpec, RoomRenderer, rotation_from_rpy
 from mghdata.vehicles.base import CameraFrame, Observation, Vehicle
@@ -455,7 +455,7 @@ class MavlinkVehicle(Vehicle):
         age = self._link_age()
         if self._eof or age > self.config.link_timeout_s:
             why = "it closed the connection" if self._eof else f"nothing heard for {min(age, 1e9):.1f} s"
-            raise VehicleError(f"lost the link to {self._where()}: {why}")
+            raise LinkLostError(f"lost the link to {self._where()}: {why}")
         with self._data:
             latest = dict(self._latest)
         att, local = latest.get("ATTITUDE"), latest.get("LOCAL_POSITION_NED")
