@@ -24,6 +24,8 @@ from mghdata.log.schemas import (
 )
 
 QUAD_SOURCES = ("sim", "tello", "mavlink")
+CUT_SHORT = ("link_lost", "vehicle_error", "interrupted")
+"""Outcomes of an episode that may end on an action whose observation never came."""
 """Recording sources whose logs carry the quadcopter's camera, state, action and detection topics."""
 
 
@@ -37,6 +39,7 @@ def validate_log(path: str | Path) -> list[str]:
     problems: list[str] = []
     per_episode: dict[int, dict[str, list[int]]] = defaultdict(lambda: defaultdict(list))
     events: dict[int, list[str]] = defaultdict(list)
+    cut_short: set[int] = set()
     last_time: dict[str, int] = {}
     first_image = None
     for msg in reader.messages():
@@ -48,6 +51,8 @@ def validate_log(path: str | Path) -> list[str]:
         elif msg.topic == TOPIC_EPISODE:
             body = msg.json()
             events[body["episode"]].append(body["event"])
+            if body["event"] == "end" and body.get("outcome") in CUT_SHORT:
+                cut_short.add(body["episode"])
         elif msg.topic in (TOPIC_STATE, TOPIC_ACTION, TOPIC_DETECTION):
             body = msg.json()
             per_episode[body["episode"]][msg.topic].append(body["step"])
@@ -79,9 +84,10 @@ def validate_log(path: str | Path) -> list[str]:
             problems.append(f"episode {episode}: state steps are not 0..{len(states) - 1} in order")
         if len(labels) != len(states):
             problems.append(f"episode {episode}: {len(states)} states but {len(labels)} target labels")
-        if len(actions) != max(len(states) - 1, 0):
+        expected = {max(len(states) - 1, 0)} | ({len(states)} if episode in cut_short else set())
+        if len(actions) not in expected:
             problems.append(f"episode {episode}: {len(states)} observations but {len(actions)} actions "
-                            f"(expected {max(len(states) - 1, 0)})")
+                            f"(expected {' or '.join(map(str, sorted(expected)))})")
     return problems
 
 

@@ -12,6 +12,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from dataset_tools.validate import validate
 from mghdata.emulators.mavlink import MavlinkEmulator, MavlinkEmulatorConfig
 from mghdata.errors import LinkLostError, VehicleError
 from mghdata.log.reader import FlightLogReader
@@ -247,3 +248,4 @@ def test_a_link_lost_mid_recording_is_logged_and_the_file_stays_valid(fly: Calla
     assert events[-1]["event"] == "link_lost" and "nothing heard" in events[-1]["detail"]["error"]
     ends = [m.json() for m in messages if m.topic == "/episode" and m.json()["event"] == "end"]
     assert ends[-1]["outcome"] == "link_lost"
+    assert validate(path) == []  # its last action has no observation, and that is allowed after a lost link
