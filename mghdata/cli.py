@@ -205,6 +205,10 @@ def emulate_tello(
     latency: Annotated[float, typer.Option(help="Seconds of delay on everything sent.")] = 0.0,
     drop_after: Annotated[float | None, typer.Option(help="Go silent after this many seconds (a lost "
                                                           "link).")] = None,
+    video_stall_after: Annotated[float | None, typer.Option(help="Stop sending video after this many seconds "
+                                                                 "(state and replies go on).")] = None,
+    video_stall_for: Annotated[float | None, typer.Option(help="How long the video stall lasts (default: for "
+                                                               "good).")] = None,
     camera_size: Annotated[str, typer.Option(help="Video resolution WxH.")] = "960x720",
 ) -> None:
     """A Tello on this machine until Ctrl-C: SDK commands, 10 Hz state to port 8890, H.264 to port 11111.
@@ -218,8 +222,11 @@ def emulate_tello(
 
     if not 0 <= loss < 1 or latency < 0:
         raise BadArgumentError(f"--loss must be in [0, 1) and --latency at least 0, got {loss} and {latency}")
+    if video_stall_for is not None and (video_stall_after is None or video_stall_for <= 0):
+        raise BadArgumentError("--video-stall-for needs --video-stall-after and must be more than 0")
     config = TelloEmulatorConfig(host=host, command_port=port, camera_size=_camera_size(camera_size), loss=loss,
-                                 latency_s=latency, drop_after_s=drop_after)
+                                 latency_s=latency, drop_after_s=drop_after, video_stall_after_s=video_stall_after,
+                                 video_stall_for_s=video_stall_for)
     with TelloEmulator(config):
         typer.echo(f"Tello emulator on {host}:{port} (state -> port {config.state_port}, video -> port "
                    f"{config.video_port}); Ctrl-C stops it")

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from mghdata.emulators.tello import TelloEmulator, TelloEmulatorConfig
-from mghdata.errors import VehicleError
+from mghdata.errors import LinkLostError, VehicleError
 from mghdata.log.reader import FlightLogReader
 from mghdata.log.schemas import TOPIC_VIDEO
 from mghdata.pilots import RandomPilot
@@ -148,16 +148,83 @@ def test_video_frames_decode_at_the_stream_rate(fly: Callable) -> None:
     assert obs.extras["video_decode_errors"] == 0
 
 
+def test_a_late_tick_is_not_made_up_by_a_short_one(fly: Callable) -> None:
+    _, tello = fly()
+    tello.observe()
+    time.sleep(0.3)  # the caller's work overran its tick
+    late = time.monotonic()
+    tello.observe()
+    assert time.monotonic() - late < 0.05  # at once
+    tello.observe()
+    assert 0.18 < time.monotonic() - late < 0.35  # a whole period after it, not the rest of the missed one
+
+
+def _until(condition: Callable[[], bool], tello: TelloVehicle, limit_s: float) -> None:
+    """Fly control ticks (hovering) until ``condition()``; fail after ``limit_s``."""
+    deadline = time.monotonic() + limit_s
+    while not condition():
+        assert time.monotonic() < deadline, "waited too long"
+        tello.command(np.zeros(4))
+        tello.observe()
+
+
+def test_a_video_stall_does_not_hold_up_control(fly: Callable) -> None:
+    emu, tello = fly(video=True, video_stall_after_s=3.0, video_stall_for_s=2.5)
+    assert len(tello.start_episode().frames) == 1  # streaming; the newest frame only, not the take-off's
+    _until(lambda: emu.video_stalled, tello, 5)
+    tello.observe()  # frames still on their way when it began
+    start, ticks, speeds = time.monotonic(), 8, []
+    for _ in range(ticks):  # 1.6 s forward with no video
+        tello.command(np.array([0, 0.6, 0, 0]))
+        obs = tello.observe()
+        assert not obs.frames and not obs.extras[VIDEO_KEY]
+        speeds.append(obs.state[0])
+    assert ticks / (time.monotonic() - start) >= 4.5  # the control rate holds
+    assert emu.video_stalled and emu.video_units_withheld > 30
+    assert speeds[-1] > 0.5 and speeds[-1] > speeds[0] + 0.3  # fresh state: it follows the command
+    _until(lambda: not emu.video_stalled, tello, 3)
+    frames, deadline = [], time.monotonic() + 2.5
+    while len(frames) < 10 and time.monotonic() < deadline:  # decodable again from a keyframe on at the latest
+        frames += tello.observe().frames
+    assert len(frames) >= 10
+
+
+def test_a_session_survives_loss_and_latency(fly: Callable) -> None:
+    """20 % of datagrams lost either way and 50 ms of latency: retries and the state carry the session.
+
+    The losses are seeded per stream: with seed 26 a reply to ``battery?``, the take-off's ``ok``
+    (the state shows it done) and the first ``land`` (the state shows no descent: sent again) are lost.
+    """
+    emu, tello = fly(loss=0.2, latency_s=0.05, seed=26, vehicle={"retries": 8, "maneuver_resend_s": 1.0})
+    assert tello.query("battery") == "100"
+    obs = tello.start_episode()
+    assert emu.flying and obs.extras["height_m"] > 0.5
+    start = emu.sim.dynamics.position.copy()
+    speeds = []
+    for _ in range(10):  # 2 s forward
+        tello.command(np.array([0, 0.6, 0, 0]))
+        speeds.append(tello.observe().state[0])  # it raises where no state came for 1 s
+    assert np.mean(speeds[-3:]) > 0.5
+    assert emu.sim.dynamics.position[0] - start[0] > 0.5
+    tello.land()
+    assert not emu.flying and not tello.flying
+    assert emu.datagrams_lost >= 10  # the fault did act
+
+
 def test_link_drop_raises_and_leaves_a_valid_log(fly: Callable, tmp_path) -> None:
     emu, tello = fly(video=True, drop_after_s=2.5)
     path = tmp_path / "tello.mcap"
     start = time.monotonic()
-    with pytest.raises(VehicleError, match="lost the link"):
+    with pytest.raises(LinkLostError, match="lost the link"):
         record(guarded(tello), RandomPilot(), path, RecordBudget(duration=30), seed=1, source="tello",
                progress=False)
     assert time.monotonic() - start < 6
-    topics = Counter(m.topic for m in FlightLogReader(path).messages())
+    messages = list(FlightLogReader(path).messages())
+    topics = Counter(m.topic for m in messages)
     assert topics[TOPIC_VIDEO] > 10 and topics["/vehicle/state"] > 3 and topics["/camera/image"] > 10
+    events = [m.json() for m in messages if m.topic == "/safety/events"]
+    assert events[-1]["event"] == "link_lost" and "lost the link" in events[-1]["detail"]["error"]
+    assert [m.json() for m in messages if m.topic == "/episode"][-1]["outcome"] == "link_lost"
 
 
 def test_a_trained_mgh_policy_flies_the_emulated_tello_and_is_logged(fly: Callable, quad_dataset, tmp_path) -> None:

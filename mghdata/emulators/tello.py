@@ -5,8 +5,11 @@ It answers what a Tello answers (``ok``, ``error ...``, the values of reads), ap
 client's state port, and after ``streamon`` the SimQuad camera as low-latency H.264
 split into datagrams of at most 1460 bytes. Like the real one it takes no command
 before ``command``, and lands by itself 15 s after the last one. Faults for tests:
-``loss`` drops datagrams either way, ``latency_s`` delays what it sends, and
-``drop_after_s`` goes silent (answers and sends nothing) that long after ``start()``.
+``loss`` drops datagrams either way (seeded: each of commands, replies, state and
+video draws from its own generator, so one stream's losses do not hang on another's
+timing), ``latency_s`` delays what it sends, ``drop_after_s`` goes silent (answers and
+sends nothing) that long after ``start()``, and ``video_stall_after_s`` stops the
+video alone (state and replies go on) for ``video_stall_for_s``.
 """
 
 from __future__ import annotations
@@ -53,6 +56,11 @@ class TelloEmulatorConfig:
     """Delay of everything sent."""
     drop_after_s: float | None = None
     """Go silent this many seconds after ``start()`` (a lost link)."""
+    video_stall_after_s: float | None = None
+    """Stop sending video this many seconds after ``start()``; state and command replies go on."""
+    video_stall_for_s: float | None = None
+    """How long the video stall lasts (None: for good). The camera keeps encoding meanwhile, so the stream
+    resumes mid-GOP, as after a Wi-Fi dropout: decodable again from the next keyframe at the latest."""
     auto_land_s: float = 15.0
     """Land after this long without a command, as the Tello does."""
     takeoff_height_m: float = 0.8
@@ -69,7 +77,8 @@ class TelloEmulator:
         width, height = config.camera_size
         self.sim = SimQuad(SimConfig(camera=CameraSpec(width, height)))
         self.sim.rng = self.sim.dynamics.rng = np.random.default_rng(config.seed)
-        self._random = random.Random(config.seed)
+        self._loss = {channel: random.Random(None if config.seed is None else f"{config.seed}:{channel}")
+                      for channel in ("command", "reply", "state", "video")}
         self._lock = threading.Lock()   # the dynamics, and the outbox of delayed datagrams
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -80,6 +89,8 @@ class TelloEmulator:
         self.flying = False
         self.streaming = False
         self.commands_received = 0
+        self.datagrams_lost = 0           # to the loss fault, either way
+        self.video_units_withheld = 0     # access units encoded during a video stall and not sent
         self._maneuver: tuple[str, tuple[str, int] | None] | None = None  # (takeoff | land, who awaits "ok")
         self._started = self._last_command = time.monotonic()
         self._flight_s = 0.0
@@ -134,7 +145,11 @@ class TelloEmulator:
         while not self._stop.is_set():
             try:
                 data, sender = self._sock.recvfrom(2048)
-                if not self._silent() and self._random.random() >= self.config.loss:
+                if self._silent():
+                    pass
+                elif self._lost("command"):
+                    self.datagrams_lost += 1
+                else:
                     self._handle(data.decode("utf-8", "replace").strip(), sender)
             except TimeoutError:
                 pass
@@ -270,6 +285,9 @@ class TelloEmulator:
             frame.pts, pts = pts, pts + 1
             for packet in encoder.encode(frame):
                 access_unit = bytes(packet)
+                if self.video_stalled:
+                    self.video_units_withheld += 1
+                    continue
                 for start in range(0, len(access_unit), MAX_DATAGRAM):
                     self._send(access_unit[start:start + MAX_DATAGRAM], (self._client, self.config.video_port))
 
@@ -289,10 +307,27 @@ class TelloEmulator:
         after = self.config.drop_after_s
         return after is not None and time.monotonic() - self._started >= after
 
+    @property
+    def video_stalled(self) -> bool:
+        """Whether the video stall fault holds the stream back now."""
+        after, length = self.config.video_stall_after_s, self.config.video_stall_for_s
+        if after is None:
+            return False
+        elapsed = time.monotonic() - self._started
+        return elapsed >= after and (length is None or elapsed < after + length)
+
+    def _lost(self, channel: str) -> bool:
+        return self.config.loss > 0 and self._loss[channel].random() < self.config.loss
+
     def _send(self, data: bytes, address: tuple[str, int]) -> None:
         """Send now or after the latency, unless lost or silent."""
+        channel = ("state" if address[1] == self.config.state_port else
+                   "video" if address[1] == self.config.video_port else "reply")
         with self._lock:
-            if self._silent() or self._random.random() < self.config.loss:
+            if self._silent():
+                return
+            if self._lost(channel):
+                self.datagrams_lost += 1
                 return
             if self.config.latency_s <= 0:
                 self._sock.sendto(data, address)

@@ -22,12 +22,13 @@ import socket
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import av
 import numpy as np
 
-from mghdata.errors import VehicleError
+from mghdata.errors import LinkLostError, VehicleError
 from mghdata.sim.quad import GRAVITY
 from mghdata.sim.room import rotation_from_rpy
 from mghdata.vehicles.base import VIDEO_KEY, CameraFrame, Observation, Vehicle
@@ -39,6 +40,9 @@ MAX_DATAGRAM = 1460
 """The largest UDP payload of the Tello's video stream."""
 _NAL_START = re.compile(b"\x00\x00\x01(.)", re.DOTALL)
 _IDR = 5
+_MOVED_CM = 10      # a height change that shows a take-off or landing has begun
+_AIRBORNE_CM = 50   # a take-off's least climb (the Tello hovers at ~80 cm)
+_DOWN_CM = 5        # the height of a landed drone
 
 
 @dataclass(frozen=True)
@@ -63,6 +67,8 @@ class TelloConfig:
     """Seconds to wait for ``takeoff`` and ``land``, answered when done."""
     retries: int = 3
     """Tries of a quick command before the drone counts as unreachable."""
+    maneuver_resend_s: float = 2.0
+    """Seconds after which a ``takeoff`` or ``land`` that the state shows no effect of (lost) is sent again."""
     command_interval_s: float = 0.1
     """Least time between two commands that want a reply (the SDK drops commands sent faster)."""
     link_timeout_s: float = 1.0
@@ -140,11 +146,21 @@ class TelloVehicle(Vehicle):
     # -- the Vehicle seam ------------------------------------------------------------------------------
 
     def start_episode(self, seed: int | None = None) -> Observation:
+        """Take off if on the ground; the observation holds the newest decoded frame only.
+
+        The frames decoded before the episode (a take-off's few seconds: ~40 at 30 fps) are
+        dropped, their H.264 kept: handed over at once they would make the recorder's first
+        tick hundreds of milliseconds long.
+        """
         if not self.flying:
             self.flying = True  # before the reply: a take-off whose "ok" is lost must still be landed
-            self._expect_ok("takeoff", self.config.maneuver_timeout_s, retries=1)
-        self._next_tick = time.monotonic()
-        return self._observation()
+            self._takeoff()
+        with self._data_lock:
+            while len(self._frames) > 1:
+                self._frames.popleft()
+        obs = self._observation()
+        self._next_tick = time.monotonic()  # the episode's first tick
+        return obs
 
     def command(self, action: np.ndarray) -> None:
         """Send ``rc`` (no reply) with each axis as a whole percent."""
@@ -154,13 +170,17 @@ class TelloVehicle(Vehicle):
         self._send("rc " + " ".join(str(round(100 * v)) for v in action))
 
     def observe(self) -> Observation:
-        period = 1 / self.control_rate_hz
-        self._next_tick += period
-        delay = self._next_tick - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
-        elif delay < -period:  # a tick was missed: count from now rather than rush
-            self._next_tick = time.monotonic()
+        """The observation at the next control tick, a period after the last one on the monotonic clock.
+
+        It never waits for a state packet or a frame: it takes the newest the listener threads
+        have. A call that comes after its tick (the caller's work overran) returns at once and
+        the ticks count on from there: rushing the next ones to catch up would only add short
+        periods to the long one.
+        """
+        now = time.monotonic()
+        self._next_tick = max(self._next_tick + 1 / self.control_rate_hz, now)
+        if self._next_tick > now:
+            time.sleep(self._next_tick - now)
         return self._observation()
 
     def end_episode(self) -> None:
@@ -171,7 +191,10 @@ class TelloVehicle(Vehicle):
         """Stop, land, and wait until it is down (on a lost link, only a short while)."""
         self.command(np.zeros(4))
         lost = time.monotonic() - self._state_at > self.config.link_timeout_s
-        self._expect_ok("land", self.config.command_timeout_s if lost else self.config.maneuver_timeout_s, retries=1)
+        self._maneuver("land", self.config.command_timeout_s if lost else self.config.maneuver_timeout_s,
+                       begun=lambda start, now: start["h"] - now["h"] >= _MOVED_CM,
+                       done=lambda start, now, begun: (now["h"] <= _DOWN_CM and now["vgz"] == 0
+                                                       and (begun or start["h"] <= _DOWN_CM)))
         self.flying = False
 
     def close(self) -> None:
@@ -212,16 +235,76 @@ class TelloVehicle(Vehicle):
         retries = self.config.retries if retries is None else retries
         with self._request_lock:
             for _ in range(retries):
-                time.sleep(max(0.0, self._last_sent + self.config.command_interval_s - time.monotonic()))
-                self._drain()
-                self._send(command)
-                self._commands.settimeout(timeout)
-                try:
-                    return self._commands.recv(2048).decode("utf-8", "replace").strip()
-                except TimeoutError:
-                    continue
+                self._send_paced(command)
+                reply = self._reply(timeout)
+                if reply is not None:
+                    return reply
         raise VehicleError(f"the Tello at {self._where()} did not answer {command!r} "
                            f"({retries} tries, {timeout:g} s each): is this machine on its Wi-Fi?")
+
+    def _takeoff(self) -> None:
+        self._maneuver("takeoff", self.config.maneuver_timeout_s,
+                       begun=lambda start, now: now["h"] - start["h"] >= _MOVED_CM,
+                       done=lambda start, now, begun: now["h"] - start["h"] >= _AIRBORNE_CM and now["vgz"] == 0)
+
+    def _maneuver(self, command: str, timeout: float, begun: Callable[[dict, dict], bool],
+                  done: Callable[[dict, dict, bool], bool]) -> None:
+        """Send ``takeoff`` or ``land`` and wait until it is over, through lost datagrams.
+
+        The drone answers ``ok`` when the manoeuvre is over. ``begun(start, now)`` and
+        ``done(start, now, begun)`` judge it from the state packets (the height and vertical
+        speed, against those when the command went): a command that shows no effect within
+        ``maneuver_resend_s`` counts as lost and is sent again, and a manoeuvre the state shows
+        done needs no ``ok`` (it may be lost). An error to the first try is final unless the
+        state shows it done (landing a drone that is down); an error to a resend can mean that
+        an earlier try is under way, so it is waited out.
+        """
+        deadline = time.monotonic() + timeout
+        start, tries, sent, started, answers = self._fresh_state(), 0, -np.inf, False, []
+        with self._request_lock:
+            while time.monotonic() < deadline:
+                now = self._fresh_state()
+                if start is not None and now is not None and tries:
+                    started = started or begun(start, now)
+                    if done(start, now, started):
+                        return
+                if not started and time.monotonic() - sent >= self.config.maneuver_resend_s:
+                    self._send_paced(command)
+                    tries, sent = tries + 1, time.monotonic()
+                reply = self._reply(min(0.05, max(1e-3, deadline - time.monotonic())))  # 0 would not block
+                if reply is None:
+                    continue
+                if reply.lower() == "ok":
+                    return
+                now = self._fresh_state()
+                if start is not None and now is not None and done(start, now, started or begun(start, now)):
+                    return
+                if tries == 1 and not started:
+                    raise VehicleError(f"the Tello at {self._where()} answered {command!r} with {reply!r}")
+                answers.append(reply)
+        heard = f"; it answered {', '.join(map(repr, answers))}" if answers else ""
+        raise VehicleError(f"the Tello at {self._where()} did not finish {command!r} in {timeout:g} s "
+                           f"({tries} tries{heard}): is this machine on its Wi-Fi?")
+
+    def _fresh_state(self) -> dict[str, float] | None:
+        """The newest state packet, or None where there is none younger than ``link_timeout_s``."""
+        with self._data_lock:
+            fresh = time.monotonic() - self._state_at <= self.config.link_timeout_s
+            return self._state if fresh else None
+
+    def _send_paced(self, command: str) -> None:
+        """Send a command that wants a reply: paced after the last one, late replies dropped first."""
+        time.sleep(max(0.0, self._last_sent + self.config.command_interval_s - time.monotonic()))
+        self._drain()
+        self._send(command)
+
+    def _reply(self, timeout: float) -> str | None:
+        """The next reply, or None where none comes within ``timeout`` seconds."""
+        self._commands.settimeout(timeout)
+        try:
+            return self._commands.recv(2048).decode("utf-8", "replace").strip()
+        except TimeoutError:
+            return None
 
     def _send(self, command: str) -> None:
         self._commands.sendto(command.encode(), self.address)
@@ -305,7 +388,7 @@ class TelloVehicle(Vehicle):
             frames, self._frames = list(self._frames), deque(maxlen=self._frames.maxlen)
             units, self._access_units = list(self._access_units), deque(maxlen=self._access_units.maxlen)
         if fields is None or age > self.config.link_timeout_s:
-            raise VehicleError(f"lost the link to the Tello at {self._where()}: no state on port "
+            raise LinkLostError(f"lost the link to the Tello at {self._where()}: no state on port "
                                f"{self.config.state_port} for {min(age, 1e9):.1f} s")
         state, attitude = state_from_tello(fields)
         extras = {
