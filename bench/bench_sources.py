@@ -8,7 +8,8 @@ with ``--camera render``). From the log: the control period's p50/p99 within epi
 between episodes is not a control period; episodes and safety events are counted so a reader sees
 them), target 5 Hz with p99 jitter under 20 ms; video access units and camera frames per second
 (target: the Tello's full 30 fps), and the recorder's CPU in cores (target: under one). Command-to-
-state latency: from a forward command to the first telemetry that moves with it, with the vehicle
+state latency: from a forward command to the first telemetry that moves with it; command-to-frame: to
+the arrival of the first camera frame that shows the turn (decoding not included); both with the vehicle
 polled at 20 Hz (at the 5 Hz control rate the answer could only be a multiple of 200 ms).
 
 Usage: python bench/bench_sources.py [--source tello,mavlink] [--seconds 20] [--camera-size 960x720]
@@ -52,25 +53,35 @@ def _emulator(args: list[str]) -> subprocess.Popen:
 LATENCY_POLL_HZ = 20.0
 
 
-def _latency(make: Callable[[float], Vehicle], trials: int = 10) -> list[float]:
-    """Seconds from a forward command to the first observation with forward speed, hovering in between."""
-    out = []
+def _latency(make: Callable[[float], Vehicle], trials: int = 10) -> tuple[list[float], list[float]]:
+    """Seconds from a forward-and-turn command to the first telemetry with forward speed, and to the first
+    camera frame (by its arrival time) that differs from the hover's by more than the hover's own flicker."""
+    to_state, to_frame = [], []
     with make(LATENCY_POLL_HZ) as vehicle:
         vehicle.start_episode()
-        for _ in range(trials):
-            vehicle.command(np.zeros(4))
+        for trial in range(trials):
+            frames = []
             for _ in range(int(1.6 * LATENCY_POLL_HZ)):   # 1.6 s of hover, commanded every tick
-                vehicle.observe()
                 vehicle.command(np.zeros(4))
-            sent = time.monotonic()
-            vehicle.command(np.array([0.0, 0.6, 0.0, 0.0]))
-            while time.monotonic() - sent < 2.0:
-                if vehicle.observe().state[0] >= 0.1:
-                    out.append(time.monotonic() - sent)
-                    break
-                vehicle.command(np.array([0.0, 0.6, 0.0, 0.0]))
+                frames += [f.image.astype(np.int16) for f in vehicle.observe().frames]
+            reference = frames[-1] if frames else None
+            flicker = max((np.abs(a - b).mean() for a, b in zip(frames[-6:], frames[-5:])), default=0.0)
+            move = np.array([0.0, 0.6, 0.0, 0.8 if trial % 2 == 0 else -0.8])
+            sent, sent_ns = time.monotonic(), time.time_ns()
+            state_seen = frame_seen = False
+            while time.monotonic() - sent < 2.0 and not (state_seen and (frame_seen or reference is None)):
+                vehicle.command(move)
+                obs = vehicle.observe()
+                if not state_seen and obs.state[0] >= 0.1:
+                    state_seen = True
+                    to_state.append(time.monotonic() - sent)
+                for frame in obs.frames if reference is not None and not frame_seen else []:
+                    if np.abs(frame.image.astype(np.int16) - reference).mean() > max(3 * flicker, 2.0):
+                        frame_seen = True
+                        to_frame.append((frame.timestamp_ns - sent_ns) / 1e9)
+                        break
         vehicle.land()
-    return out
+    return to_state, to_frame
 
 
 def measure(source: str, seconds: float, camera_size: str) -> dict:
@@ -103,7 +114,7 @@ def measure(source: str, seconds: float, camera_size: str) -> dict:
                 times[m.topic].append(m.log_time_ns)
                 if m.topic == TOPIC_EPISODE and m.json().get("event") == "start":
                     starts.append(m.log_time_ns)
-        latency = _latency(make)
+        to_state, to_frame = _latency(make)
     finally:
         emulator.terminate()
         emulator.wait(timeout=10)
@@ -121,7 +132,8 @@ def measure(source: str, seconds: float, camera_size: str) -> dict:
             "video_units_per_s": round(len(times[TOPIC_VIDEO]) / span, 1),
             "frames_per_s": round(len(times[TOPIC_CAMERA]) / span, 1),
             "recorder_cpu_cores": round(cpu / wall, 2),
-            "command_to_state_ms_mean": round(float(np.mean(latency)) * 1e3, 1) if latency else None}
+            "command_to_state_ms_mean": round(float(np.mean(to_state)) * 1e3, 1) if to_state else None,
+            "command_to_frame_ms_mean": round(float(np.mean(to_frame)) * 1e3, 1) if to_frame else None}
 
 
 def main() -> None:
