@@ -114,7 +114,8 @@ def record(
                                                   "`mghdata emulate mavlink`: tcp:127.0.0.1:5760; PX4 SITL: "
                                                   "udpin:0.0.0.0:14540).")] = "tcp:127.0.0.1:5760",
     camera: Annotated[str, typer.Option(help="mavlink: render (the QuadRoom camera from the reported pose, at "
-                                             "--camera-size) or none.")] = "render",
+                                             "--camera-size), none, or a video stream's URL (rtsp://..., "
+                                             "udp://@:5600, a file), resized to --camera-size.")] = "render",
     overwrite: Overwrite = False,
 ) -> None:
     """Fly episodes and record them to an MCAP flight log (viewable in Foxglove).

@@ -41,6 +41,7 @@ from mghdata.errors import BadArgumentError, LinkLostError, VehicleError
 from mghdata.sim.quad import GRAVITY
 from mghdata.sim.room import CameraSpec, RoomRenderer, rotation_from_rpy
 from mghdata.vehicles.base import CameraFrame, Observation, Vehicle
+from mghdata.vehicles.stream_camera import StreamCamera
 
 log = logging.getLogger(__name__)
 
@@ -65,7 +66,8 @@ class MavlinkConfig:
     baud: int = 57600
     """Serial links only."""
     camera: str = "none"
-    """``render``: the QuadRoom camera from the reported pose on each observation; ``none``: no frames."""
+    """``render``: the QuadRoom camera from the reported pose on each observation; ``none``: no frames; anything
+    else is a video stream's URL or path (``rtsp://...``, ``udp://@:5600``, a file) read by :class:`StreamCamera`."""
     camera_size: tuple[int, int] = (320, 240)
     room_origin: tuple[float, float, float] = (0.5, 0.0, 0.1)
     """The QuadRoom position (ENU) of the autopilot's local origin, its home: reported positions are the local
@@ -103,8 +105,13 @@ class MavlinkConfig:
     control_rate_hz: float = 5.0
 
     def __post_init__(self) -> None:
-        if self.camera not in ("render", "none"):
-            raise BadArgumentError(f"MAVLink camera must be render or none, got {self.camera!r}")
+        if not self.camera:
+            raise BadArgumentError("MAVLink camera must be render, none or a video stream's URL, got ''")
+
+    @property
+    def camera_stream(self) -> str | None:
+        """The video stream's URL, when the camera is one."""
+        return None if self.camera in ("render", "none") else self.camera
 
 
 def enu_from_ned(v: np.ndarray) -> np.ndarray:
@@ -160,12 +167,15 @@ class MavlinkVehicle(Vehicle):
         self._next_tick = time.monotonic()
         self._renderer = RoomRenderer() if config.camera == "render" else None
         self._camera = CameraSpec(*config.camera_size)
+        self._stream: StreamCamera | None = None
         self._conn = self._connect()
         self._reader = threading.Thread(target=self._read, name="mavlink-reader", daemon=True)
         try:
             self._reader.start()
             self._discover()
             self._request_telemetry()
+            if config.camera_stream is not None:
+                self._stream = StreamCamera(config.camera_stream, size=config.camera_size)
         except BaseException:
             self.close()
             raise
@@ -182,7 +192,9 @@ class MavlinkVehicle(Vehicle):
         if self.config.episode_start is not None:
             self._fly_to_start()
         self._next_tick = time.monotonic()
-        return self._observation()
+        obs = self._observation()
+        obs.frames = obs.frames[-1:]  # a stream's backlog from the take-off: the newest frame only
+        return obs
 
     def command(self, action: np.ndarray) -> None:
         """Send the sticks as a velocity and yaw-rate set-point (see the module docstring)."""
@@ -232,6 +244,8 @@ class MavlinkVehicle(Vehicle):
             if self._reader.is_alive():
                 self._reader.join()
             self._conn.close()
+            if self._stream is not None:
+                self._stream.close()
 
     def describe(self) -> dict:
         return {**super().describe(), "mavlink": asdict(self.config), "target": self.target,
@@ -467,6 +481,8 @@ class MavlinkVehicle(Vehicle):
         frames = []
         if render and self._renderer is not None and position is not None:
             frames.append(CameraFrame(time.time_ns(), self._renderer.render(self._camera, position, rotation)))
+        elif self._stream is not None:
+            frames = self._stream.take(newest_only=not render)
         extras = {"bad_data": self.bad_data, "armed": self._armed()}
         battery = latest.get("BATTERY_STATUS")
         if battery is not None and battery.battery_remaining >= 0:
