@@ -204,7 +204,7 @@ def test_record_source_mavlink_from_the_command_line(tmp_path) -> None:
 
 
 def test_a_px4_flies_in_offboard_and_lands(fly: Callable) -> None:
-    emu, craft = fly(autopilot="px4", arm_ready_s=0.5)
+    emu, craft = fly(autopilot="px4", arm_ready_s=2.0)  # arming refused once: set-points must keep streaming
     assert craft.autopilot == mavlink.MAV_AUTOPILOT_PX4
     obs = craft.start_episode()  # set-points stream, OFFBOARD, arm (retried), climb, fly to the episode start
     assert emu.armed and emu.mode == PX4_OFFBOARD

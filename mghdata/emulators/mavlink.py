@@ -14,7 +14,7 @@ speed); the take-off and landing climb by a P-controller on height.
 
 ``autopilot="px4"`` is a PX4 instead, as far as a ground station sees: its HEARTBEAT says
 PX4 with PX4's custom modes (main mode in bits 16-23, sub mode in 24-31), OFFBOARD is
-accepted only while set-points stream (one within 0.5 s) and is the mode that flies them,
+accepted (and arming in it) only while set-points stream (one within 0.5 s), flies them,
 an armed OFFBOARD vehicle on the floor climbs when a set-point asks it up (PX4 has no
 take-off in OFFBOARD), set-points that stop for 1 s in the air fall back to AUTO.LOITER
 (PX4's offboard-loss failsafe), and ``MAV_CMD_NAV_LAND`` is AUTO.LAND.
@@ -356,6 +356,9 @@ class MavlinkEmulator:
             return mavlink.MAV_RESULT_ACCEPTED
         if self.armed:
             return mavlink.MAV_RESULT_ACCEPTED
+        if self._offboard_without_setpoints() and not force:
+            self._statustext("Arming denied: no offboard signal")
+            return mavlink.MAV_RESULT_FAILED
         if self._elapsed() < self.config.arm_ready_s and not force:
             reason = "AHRS: waiting for home" if self._elapsed() < self.config.origin_s else "Need Position Estimate"
             self._statustext(f"PreArm: {reason}")
@@ -372,6 +375,12 @@ class MavlinkEmulator:
         """The custom mode of a role of the flavour: ``setpoints``, ``land``, ``failsafe``."""
         return self.flavour.modes[getattr(self.flavour, role)]
 
+    def _offboard_without_setpoints(self, mode: int | None = None) -> bool:
+        """PX4: is ``mode`` (the current one by default) OFFBOARD while no set-point came in the last 0.5 s?"""
+        mode = self.mode if mode is None else mode
+        return self.flavour.autopilot == mavlink.MAV_AUTOPILOT_PX4 and mode == self._mode_of("setpoints") \
+            and time.monotonic() - self._setpoint_heard >= _OFFBOARD_STREAM_S
+
     def _set_mode(self, custom_mode: int) -> int:
         f = self.flavour
         if custom_mode not in f.modes.values():
@@ -379,8 +388,7 @@ class MavlinkEmulator:
         if custom_mode in {f.modes[m] for m in f.needs_position} and self._elapsed() < self.config.origin_s:
             self._statustext("Mode change failed: requires position")
             return mavlink.MAV_RESULT_FAILED
-        streaming = time.monotonic() - self._setpoint_heard < _OFFBOARD_STREAM_S
-        if f.autopilot == mavlink.MAV_AUTOPILOT_PX4 and custom_mode == self._mode_of("setpoints") and not streaming:
+        if self._offboard_without_setpoints(custom_mode):
             self._statustext("Switching to Offboard is currently not possible")
             return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
         self.mode, self._setpoint = custom_mode, None

@@ -402,7 +402,7 @@ class MavlinkVehicle(Vehicle):
             if time.monotonic() + self.config.arm_retry_s > deadline:
                 raise VehicleError(f"{self._where()} refused {what} for {self.config.arm_timeout_s:g} s: "
                                    f"{'; '.join(dict.fromkeys(reasons))}")
-            time.sleep(self.config.arm_retry_s)
+            self._wait(self.config.arm_retry_s)
 
     def _set_mode(self, custom_mode: int) -> int:
         main, sub = (custom_mode >> 16 & 0xFF, custom_mode >> 24) if self.autopilot == mavlink.MAV_AUTOPILOT_PX4 \
@@ -424,11 +424,19 @@ class MavlinkVehicle(Vehicle):
         self._wait_for(lambda: self._altitude() >= 0.95 * altitude, self.config.takeoff_timeout_s,
                        f"to climb to {altitude:g} m")
 
-    def _take_off_px4(self) -> None:
-        """Stream hover set-points, OFFBOARD, arm, then climb by velocity set-points (best effort)."""
-        for _ in range(10):  # PX4 enters OFFBOARD only with set-points arriving (> 2 Hz)
+    def _wait(self, seconds: float) -> None:
+        """Wait; on PX4 with hover set-points streaming at 10 Hz, which OFFBOARD needs to be entered and kept."""
+        if self.autopilot != mavlink.MAV_AUTOPILOT_PX4:
+            time.sleep(seconds)
+            return
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
             self._send_velocity(np.zeros(3), 0.0)
-            time.sleep(0.1)
+            time.sleep(min(0.1, max(0.0, end - time.monotonic())))
+
+    def _take_off_px4(self) -> None:
+        """Stream hover set-points, OFFBOARD, arm (streaming on while either is refused), then climb."""
+        self._wait(1.0)  # PX4 enters OFFBOARD only with set-points arriving (> 2 Hz)
         self._until_accepted("OFFBOARD", lambda: self._set_mode(PX4_OFFBOARD))
         self._until_accepted("arming", self._arm)
         altitude, deadline = self.config.takeoff_altitude_m, time.monotonic() + self.config.takeoff_timeout_s
