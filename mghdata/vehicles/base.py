@@ -8,12 +8,16 @@ semantics of the Tello ``rc a b c d`` command (right, forward, up, clockwise).
 
 from __future__ import annotations
 
+import logging
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from mghdata.errors import VehicleError
 from mghdata.target import TargetLabel
+
+log = logging.getLogger(__name__)
 
 ACTION_NAMES = ("roll", "pitch", "throttle", "yaw")
 VIDEO_KEY = "video_access_units"
@@ -84,3 +88,13 @@ class Vehicle(ABC):
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def land_before_closing(vehicle: Vehicle) -> None:
+    """Land a real vehicle that is being closed while flying; a failure (the link is gone) is logged, not
+    raised, so that closing its link goes on."""
+    if getattr(vehicle, "flying", False):
+        try:
+            vehicle.land()
+        except VehicleError as exc:
+            log.warning("%s: landing on close failed: %s", vehicle.name, exc)

@@ -40,7 +40,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from mghdata.errors import BadArgumentError, LinkLostError, VehicleError
 from mghdata.sim.quad import GRAVITY
 from mghdata.sim.room import CameraSpec, RoomRenderer, rotation_from_rpy
-from mghdata.vehicles.base import CameraFrame, Observation, Vehicle
+from mghdata.vehicles.base import CameraFrame, Observation, Vehicle, land_before_closing
 from mghdata.vehicles.stream_camera import StreamCamera
 
 log = logging.getLogger(__name__)
@@ -235,10 +235,7 @@ class MavlinkVehicle(Vehicle):
             return
         self._closed = True
         try:
-            if self.flying:
-                self.land()
-        except VehicleError as exc:
-            log.warning("landing on close failed: %s", exc)
+            land_before_closing(self)
         finally:
             self._stop.set()
             if self._reader.is_alive():

@@ -31,7 +31,7 @@ import numpy as np
 from mghdata.errors import LinkLostError, VehicleError
 from mghdata.sim.quad import GRAVITY
 from mghdata.sim.room import rotation_from_rpy
-from mghdata.vehicles.base import VIDEO_KEY, CameraFrame, Observation, Vehicle
+from mghdata.vehicles.base import VIDEO_KEY, CameraFrame, Observation, Vehicle, land_before_closing
 
 STATE_FIELDS = ("pitch", "roll", "yaw", "vgx", "vgy", "vgz", "templ", "temph", "tof", "h", "bat", "baro", "time",
                 "agx", "agy", "agz")
@@ -203,10 +203,7 @@ class TelloVehicle(Vehicle):
             return
         self._closed = True
         try:
-            if self.flying:
-                self.land()
-        except VehicleError:
-            pass
+            land_before_closing(self)
         finally:
             self._stop.set()
             for thread in self._threads:
