@@ -1,7 +1,9 @@
 """World-model training throughput and homography evaluation speed at 64x64.
 
 Training: samples/s of the GAN and MSE objectives on 2 threads (random data of the
-real shapes), and the projected wall time of the paper's 20 epochs of 10K samples.
+real shapes, flow term included), and the projected wall time of the paper's 20
+epochs of 10K samples. The flow targets (DIS optical flow of each logged pair,
+computed once per sample in the first epoch) are timed on their own.
 Homography: pairs/s on one and two threads, cold (SIFT on all three frames) and
 warm (the real frames' features memoised, as when several models are scored on
 one evaluation set).
@@ -19,7 +21,8 @@ import torch
 from _common import report
 from eval.homography import HomographyScorer
 from mghdata.sim.room import CameraSpec, RoomRenderer, rotation_from_rpy
-from train.gan import GanConfig, _update
+from train.gan import GanConfig, gan_update
+from train.motion import OpticalFlow
 from train.world_model import Architecture, Discriminator, Generator
 
 
@@ -29,26 +32,40 @@ def training_rate(model: str, batch: int = 64, steps: int = 8) -> dict:
     G, D = Generator(arch), Discriminator(arch)
     opt_g, opt_d = torch.optim.Adam(G.parameters(), 2e-4), torch.optim.Adam(D.parameters(), 2e-4)
     b = {"image": torch.rand(batch, 3, 64, 64) * 2 - 1, "next_image": torch.rand(batch, 3, 64, 64) * 2 - 1,
-         "state": torch.randn(batch, 6), "next_state": torch.randn(batch, 6), "action": torch.rand(batch, 4)}
+         "state": torch.randn(batch, 6), "next_state": torch.randn(batch, 6), "action": torch.rand(batch, 4),
+         "flow": torch.randn(batch, 2, 64, 64)}
     cfg = GanConfig(dataset="-", output="-", model=model)
-    _update(cfg, G, D, opt_g, opt_d, b)
+    gan_update(cfg, G, D, opt_g, opt_d, b)
     start = time.perf_counter()
     for _ in range(steps):
-        _update(cfg, G, D, opt_g, opt_d, b)
+        gan_update(cfg, G, D, opt_g, opt_d, b)
     rate = steps * batch / (time.perf_counter() - start)
     return {"what": f"train {model} (G {sum(p.numel() for p in G.parameters()) / 1e6:.2f} M, "
                     f"D {sum(p.numel() for p in D.parameters()) / 1e6:.2f} M params)",
             "per_s": rate, "paper_20x10K_min": 20 * 10_000 / rate / 60}
 
 
-def homography_rate(workers: int, n: int = 200) -> list[dict]:
+def room_frames(n: int) -> np.ndarray:
     rng = np.random.default_rng(0)
     renderer, camera = RoomRenderer(), CameraSpec(64, 64)
     frames = []
-    for _ in range(3 * n):
+    for _ in range(n):
         p = np.array([rng.uniform(0.5, 3.5), rng.uniform(-1, 1), rng.uniform(0.6, 1.9)])
         frames.append(renderer.render(camera, p, rotation_from_rpy(0, 0, rng.uniform(-0.4, 0.4))))
-    cur, real, gen = np.stack(frames[:n]), np.stack(frames[n:2 * n]), np.stack(frames[2 * n:])
+    return np.stack(frames)
+
+
+def flow_rate(workers: int, n: int = 200) -> dict:
+    frames = room_frames(2 * n)
+    start = time.perf_counter()
+    OpticalFlow(workers)(frames[:n], frames[n:])
+    return {"what": f"flow targets 64x64, {workers} thread(s)", "per_s": n / (time.perf_counter() - start),
+            "paper_20x10K_min": float("nan")}
+
+
+def homography_rate(workers: int, n: int = 200) -> list[dict]:
+    frames = room_frames(3 * n)
+    cur, real, gen = frames[:n], frames[n:2 * n], frames[2 * n:]
     scorer = HomographyScorer(workers=workers)
     rows = []
     for label in ("cold", "warm"):
@@ -64,7 +81,7 @@ def main() -> None:
     torch.set_num_threads(2)
     rows = [training_rate("gan"), training_rate("mse")]
     for workers in (1, 2):
-        rows += homography_rate(workers)
+        rows += [flow_rate(workers), *homography_rate(workers)]
     report("bench_world_model", rows, {"targets": "20 epochs x 10K <= 15 min; >= 200 homography pairs/s"})
 
 

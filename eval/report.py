@@ -41,7 +41,7 @@ def _frame_grid(examples: dict[str, dict[str, np.ndarray]], path: Path) -> None:
     plt.close(fig)
 
 
-def _study_plots(rows: list[dict], out: Path) -> list[str]:
+def _study_plots(rows: list[dict], out: Path, references: dict) -> list[str]:
     plt = pyplot()
     files = []
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))
@@ -54,6 +54,9 @@ def _study_plots(rows: list[dict], out: Path) -> list[str]:
         axes[0].fill_between(sizes, mean - std, mean + std, alpha=0.2)
         axes[1].plot(sizes, [r["psnr"] for r in mine], "o-", label=kind)
         axes[2].plot(sizes, [r["state_rmse"] for r in mine], "o-", label=kind)
+    for (name, ref), style in zip(references.items(), (":", "--")):
+        if ref.get("error_mean") is not None:
+            axes[0].axhline(ref["error_mean"], color="grey", linestyle=style, label=name.replace("_", " "))
     for ax, title in zip(axes, ("homography error (mean ± std)", "PSNR of ŝ_t+1 (dB)", "state RMSE")):
         ax.set_xlabel("training samples")
         ax.set_title(title)
@@ -113,7 +116,7 @@ def write_report(out: Path, title: str, metrics: dict, examples: dict[str, dict[
     keys = ["model", "homography_error", "psnr", "ssim", "state_rmse", "action_zeroed_homography_error",
             "action_zeroed_psnr", "action_zeroed_state_rmse"]
     if "rows" in metrics:
-        images += _study_plots(metrics["rows"], out)
+        images += _study_plots(metrics["rows"], out, metrics.get("references", {}))
         rows = [{**r, "scored": r["homography"]["scored"], "generated_failed": r["homography"]["generated_failed"],
                  "real_unscorable": r["homography"]["real_unscorable"],
                  "error_std": r["homography"]["error_std"]} for r in metrics["rows"]]
@@ -132,6 +135,11 @@ def write_report(out: Path, title: str, metrics: dict, examples: dict[str, dict[
     intro = ("<p>Homography error E: 0 means the model moves the image exactly as the world did, 1 unrelated "
              "(the paper reports 0.76 at 2K, 0.59 at 5K, under 0.2 from 8K). Pairs whose real transition has too "
              "few inliers are <i>unscorable</i> (left out); generated frames whose homography fails score 1.</p>")
+    refs = {k: v for k, v in metrics.get("references", {}).items() if v.get("error_mean") is not None}
+    if refs:
+        intro += ("<p>On the same pairs: " + "; ".join(
+            f"{html.escape(k.replace('_', ' '))} {v['error_mean']:.3f} ± {v['error_std']:.3f}" for k, v in refs.items())
+            + " (predicting s_t+1 = s_t, and warping s_t by the logged pair's own optical flow).</p>")
     page = html_page(title, intro + table, images, metrics)
     (out / "report.html").write_text(page)
     return out / "report.html"

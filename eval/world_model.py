@@ -3,7 +3,10 @@
 Figures: homography error (mean ± std, every pair accounted for), PSNR, SSIM,
 state error, the same with the action zeroed (the model must do worse without
 it), and multi-step drift: the model rolled out open-loop on the logged actions,
-error against the logged frames by horizon.
+error against the logged frames by horizon. Two references on the same pairs
+put the error on a scale: ``no_motion`` predicts ŝ_t+1 = s_t, and
+``optical_flow_warp`` warps s_t by the optical flow of the logged pair itself
+(what a warp-based model could reach if it knew the motion exactly).
 """
 
 from __future__ import annotations
@@ -40,12 +43,31 @@ def psnr(a: np.ndarray, b: np.ndarray) -> float:
     return float(10 * np.log10(255**2 / max(mse, 1e-10)))
 
 
+def _pairs(data: Transitions, pairs: int, seed: int, rows: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """The candidate transitions and the ``pairs`` drawn from them for scoring."""
+    candidates = np.arange(len(data)) if rows is None else np.asarray(rows)
+    return candidates, np.random.default_rng(seed).permutation(candidates)[:pairs]
+
+
+def references(data: Transitions, pairs: int = 500, seed: int = 0, scorer: HomographyScorer | None = None,
+               rows: np.ndarray | None = None) -> dict:
+    """Homography error of "nothing moves" and of warping by the logged pair's own optical flow."""
+    from train.motion import OpticalFlow, warp
+
+    scorer = scorer or HomographyScorer()
+    b = data.batch(_pairs(data, pairs, seed, rows)[1])
+    flows = OpticalFlow()(b["image"], b["next_image"])
+    predictions = {"no_motion": b["image"],
+                   "optical_flow_warp": np.stack([warp(i, f) for i, f in zip(b["image"], flows)])}
+    return {name: {k: v for k, v in summarise(scorer.score(b["image"], b["next_image"], p), scorer.cfg).items()
+                   if k != "config"} for name, p in predictions.items()}
+
+
 def evaluate(model: WorldModel, data: Transitions, pairs: int = 500, horizon: int = 5, seed: int = 0,
              scorer: HomographyScorer | None = None, rows: np.ndarray | None = None) -> dict:
     """Every figure of one model on ``data`` (or on its transitions ``rows``); also example frames."""
     scorer = scorer or HomographyScorer()
-    candidates = np.arange(len(data)) if rows is None else np.asarray(rows)
-    rows = np.random.default_rng(seed).permutation(candidates)[:pairs]
+    candidates, rows = _pairs(data, pairs, seed, rows)
     b = data.batch(rows)
     figures: dict = {"model": model.kind, "pairs": int(len(rows))}
     examples = {}
@@ -114,6 +136,7 @@ def eval_homography(world_models: list[str | Path], dataset: str | Path, out: st
         results[str(path)] = evaluate(model, data, pairs, horizon, scorer=scorer)
     out.mkdir(parents=True)
     metrics = {"dataset": str(dataset), "homography_config": asdict(scorer.cfg),
+               "references": references(data, pairs, scorer=scorer),
                "models": {k: v["figures"] for k, v in results.items()}}
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     write_report(out, "World-model fidelity", metrics, {k: v["examples"] for k, v in results.items()})
@@ -150,7 +173,8 @@ def study(dataset: str | Path, out: str | Path, sizes: list[int], val: str | Pat
             result = evaluate(WorldModel.load(run), data, pairs, scorer=scorer)
             rows.append({"size": size, "samples": drawn["samples"], **result["figures"]})
             examples[f"{kind} {size}"] = result["examples"]
-    metrics = {"dataset": str(dataset), "validation": str(val), "epochs": epochs, "rows": rows}
+    metrics = {"dataset": str(dataset), "validation": str(val), "epochs": epochs,
+               "references": references(data, pairs, scorer=scorer), "rows": rows}
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     write_report(out, "RQ3: world-model fidelity by training-set size", metrics, examples)
     return metrics

@@ -15,7 +15,8 @@ from mghdata.errors import BadInputError
 from mghdata.sim.room import CameraSpec, RoomRenderer, rotation_from_rpy
 from mghdata.transitions import load_transitions
 from train.gan import GanConfig, train
-from train.world_model import WorldModel
+from train.motion import OpticalFlow, warp
+from train.world_model import Architecture, Generator, WorldModel
 
 RENDERER = RoomRenderer()
 CAMERA = CameraSpec(64, 64)
@@ -83,11 +84,37 @@ def test_matches_an_independent_opencv_computation() -> None:
     assert score.error == pytest.approx(expected, abs=0.05)  # RANSAC is randomised: close, not equal
 
 
+def test_optical_flow_targets_show_the_logged_motion() -> None:
+    flow = OpticalFlow()(CUR, NXT)
+    assert flow.shape == (len(CUR), 2, 64, 64) and flow.dtype == np.float32
+    error = [np.abs(f.astype(float) - n).mean() for f, n in zip(CUR, NXT)]
+    warped = [np.abs(warp(c, f).astype(float) - n).mean() for c, f, n in zip(CUR, flow, NXT)]
+    assert np.median(warped) < 0.5 * np.median(error)  # warping by the flow explains most of the change
+    shifted = OpticalFlow()(CUR[:4], np.roll(CUR[:4], 2, axis=2))  # next(x) = current(x - 2)
+    assert np.allclose(np.median(shifted[:, :, 8:-8, 8:-8], axis=(2, 3)), [-2, 0], atol=0.25)
+
+
+def test_generator_starts_as_no_motion_and_its_homography_moves_the_frame() -> None:
+    import torch
+
+    G = Generator(Architecture(image_size=32, width=8)).eval()
+    image = torch.rand(2, 3, 32, 32) * 2 - 1
+    state, action = torch.zeros(2, 6), torch.zeros(2, 4)
+    with torch.no_grad():
+        next_image, _, flow = G.predict_with_flow(image, state, action)
+        assert torch.allclose(next_image, image, atol=1e-5) and flow.abs().max() < 1e-6
+        G.homography_head[-1].bias[2] = 2 * 2 / 32  # x translation of 2 pixels, in grid units
+        _, _, flow = G.predict_with_flow(image, state, action)
+    assert torch.allclose(flow[:, 0], torch.full_like(flow[:, 0], 2.0), atol=1e-4)
+    assert flow[:, 1].abs().max() < 1e-4
+
+
 def test_training_lowers_reconstruction_and_keeps_the_discriminator_informative(gan_run: Path) -> None:
     rows = [json.loads(line) for line in (gan_run / "metrics.jsonl").read_text().splitlines()]
     assert len(rows) == 12
     assert rows[-1]["train_recon"] < 0.8 * rows[0]["train_recon"]
     assert rows[-1]["val_recon"] < rows[0]["val_recon"]
+    assert rows[-1]["train_flow"] < 0.8 * rows[0]["train_flow"]  # the warp learns the logged motion
     # the discriminator neither collapses nor wins outright: real and fake logits differ, losses stay finite
     assert np.mean([r["train_d_real"] - r["train_d_fake"] for r in rows]) > 0.05
     assert all(0 < r["train_d"] < 4 for r in rows)
@@ -130,6 +157,10 @@ def test_checkpoint_round_trip_and_damage(gan_run: Path, quad_dataset: Path, tmp
     sidecar["architecture"]["width"] = 24
     (tmp_path / "copy.json").write_text(json.dumps(sidecar))
     with pytest.raises(BadInputError, match="corrupt or mismatched"):
+        WorldModel.load(tmp_path / "copy.safetensors")
+    sidecar["architecture"]["width"], sidecar["format_version"] = 16, 1
+    (tmp_path / "copy.json").write_text(json.dumps(sidecar))
+    with pytest.raises(BadInputError, match="format 1; this version of mghdata reads format 2"):
         WorldModel.load(tmp_path / "copy.safetensors")
     with pytest.raises(BadInputError, match="no world-model checkpoint"):
         WorldModel.load(tmp_path / "nothing")
@@ -181,6 +212,7 @@ def test_cli_trains_and_reports(capsys: pytest.CaptureFixture, quad_dataset: Pat
                "--pairs", "16", "-o", str(tmp_path / "report")) == 0
     metrics = json.loads((tmp_path / "report" / "metrics.json").read_text())
     assert (tmp_path / "report" / "report.html").exists() and (tmp_path / "report" / "frames.png").exists()
+    assert set(metrics["references"]) == {"no_motion", "optical_flow_warp"}
     figures = next(iter(metrics["models"].values()))
     h = figures["homography"]
     assert h["pairs"] == 16 == h["scored"] + h["generated_failed"] + h["real_unscorable"]
@@ -198,3 +230,15 @@ def test_model_and_dataset_of_different_frame_sizes_is_a_clear_error(gan_run: Pa
     with pytest.raises(BadInputError, match="16x16 frames but the world model"):
         eval_homography([gan_run], tmp_path / "ds16", tmp_path / "report")
     assert not (tmp_path / "report").exists()
+
+
+def test_reference_errors_put_the_metric_on_a_scale(sim_log: Path, tmp_path: Path) -> None:
+    from eval.world_model import references
+    from mghdata.lerobot_bridge import mcap_to_lerobot
+
+    mcap_to_lerobot(sim_log, tmp_path / "ds64", image_size=64, progress=False)
+    refs = references(load_transitions(tmp_path / "ds64"), pairs=40)
+    for ref in refs.values():
+        assert ref["pairs"] == 40 == ref["scored"] + ref["generated_failed"] + ref["real_unscorable"]
+    # warping by the logged motion explains the pair far better than assuming nothing moves
+    assert refs["optical_flow_warp"]["error_mean"] < refs["no_motion"]["error_mean"] - 0.2

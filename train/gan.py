@@ -5,8 +5,10 @@ on the discriminator, plus a regression term (pixel MSE on the next frame, MSE o
 the next state) weighted by ``recon_weight``. On a few thousand samples a pure
 GAN is unstable and mode-hops; the regression term anchors the generator to the
 logged next frame while the adversarial term removes the blur regression alone
-leaves. ``--model mse`` is the same generator trained by the regression term
-only: the paper's "naive" model.
+leaves. Both models also regress the generator's flow on the optical flow of the
+logged pair (``flow_weight``, see ``train/motion.py``): the pixel loss alone
+teaches the motion slowly. ``--model mse`` is the same generator trained by the
+regression terms only: the paper's "naive" model.
 
 A run folder holds ``config.yaml``, ``metrics.jsonl``, TensorBoard events,
 ``checkpoints/generator.safetensors`` (+ JSON sidecar with the architecture,
@@ -30,6 +32,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from mghdata.errors import BadArgumentError, BadInputError
 from mghdata.outputs import check_output, remove_path
 from mghdata.transitions import Transitions, load_transitions
+from train.motion import OpticalFlow
 from train.provenance import dataset_hash, git_revision
 from train.world_model import Architecture, Discriminator, Generator, Normaliser, WorldModel, images_to_tensor
 
@@ -49,6 +52,8 @@ class GanConfig:
     recon_weight: float = 100.0
     """Weight of the regression term against the adversarial one (pix2pix uses 100)."""
     state_weight: float = 1.0
+    flow_weight: float = 1.0
+    """Weight of the flow term (smooth L1, pixels) against the logged pair's optical flow; 0 turns it off."""
     width: int = 24
     val_fraction: float = 0.1
     """Episodes held out for the fidelity figures."""
@@ -82,10 +87,20 @@ def split_episodes(data: Transitions, val_fraction: float, seed: int) -> tuple[n
 
 
 class _Batches:
-    """Transitions as normalised tensors, batch by batch."""
+    """Transitions as normalised tensors, batch by batch, with the logged pairs' optical flow when ``flow``
+    (computed the first time a transition is drawn, then kept: ~3 ms a pair, 32 KB)."""
 
-    def __init__(self, data: Transitions, normaliser: Normaliser, device: torch.device) -> None:
+    def __init__(self, data: Transitions, normaliser: Normaliser, device: torch.device, flow: bool = False) -> None:
         self.data, self.normaliser, self.device = data, normaliser, device
+        self.optical_flow = OpticalFlow() if flow else None
+        self._flows: dict[int, np.ndarray] = {}
+
+    def _flow(self, rows: np.ndarray, b: dict[str, np.ndarray]) -> np.ndarray:
+        missing = [k for k, row in enumerate(rows) if int(row) not in self._flows]
+        if missing:
+            for k, f in zip(missing, self.optical_flow(b["image"][missing], b["next_image"][missing])):
+                self._flows[int(rows[k])] = f
+        return np.stack([self._flows[int(row)] for row in rows])
 
     def __call__(self, rows: np.ndarray) -> dict[str, torch.Tensor]:
         b = self.data.batch(rows)
@@ -93,6 +108,8 @@ class _Batches:
              "state": torch.from_numpy(self.normaliser.encode(b["state"])),
              "next_state": torch.from_numpy(self.normaliser.encode(b["next_state"])),
              "action": torch.from_numpy(b["action"])}
+        if self.optical_flow is not None:
+            t["flow"] = torch.from_numpy(self._flow(rows, b))
         return {k: v.float().to(self.device) for k, v in t.items()}
 
 
@@ -146,7 +163,7 @@ def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progres
     from torch.utils.tensorboard import SummaryWriter
 
     writer = SummaryWriter(str(run / "tensorboard"))
-    batches = _Batches(data, normaliser, device)
+    batches = _Batches(data, normaliser, device, flow=cfg.flow_weight > 0)
     steps_per_epoch = len(train_rows) // cfg.batch_size
     step = start_epoch * steps_per_epoch
     model = WorldModel(G, normaliser, cfg.model, device)
@@ -204,7 +221,7 @@ def multiscale_mse(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 def gan_update(cfg: GanConfig, G: Generator, D: Discriminator, opt_g: torch.optim.Optimizer,
             opt_d: torch.optim.Optimizer, b: dict[str, torch.Tensor]) -> dict[str, float]:
     """One optimisation step of the chosen objective; returns the losses."""
-    fake_image, fake_state = G(b["image"], b["state"], b["action"])
+    fake_image, fake_state, flow = G.predict_with_flow(b["image"], b["state"], b["action"])
     out: dict[str, float] = {}
     if cfg.model == "gan":
         real_logit = D(b["image"], b["next_image"], b["state"], b["action"], b["next_state"])
@@ -221,6 +238,10 @@ def gan_update(cfg: GanConfig, G: Generator, D: Discriminator, opt_g: torch.opti
     recon = multiscale_mse(fake_image, b["next_image"])
     state = F.mse_loss(fake_state, b["next_state"])
     g_loss = adversarial + cfg.recon_weight * recon + cfg.state_weight * state
+    if "flow" in b:
+        flow_loss = F.smooth_l1_loss(flow, b["flow"])
+        g_loss = g_loss + cfg.flow_weight * flow_loss
+        out["flow"] = flow_loss.item()
     opt_g.zero_grad(set_to_none=True)
     g_loss.backward()
     opt_g.step()
@@ -269,6 +290,7 @@ class OnlineGan:
         G.train()
         self.D.train()
         losses = gan_update(self.cfg, G, self.D, self.opt_g, self.opt_d,
-                            _Batches(data, self.model.normaliser, self.model.device)(rows))
+                            _Batches(data, self.model.normaliser, self.model.device,
+                                     flow=self.cfg.flow_weight > 0)(rows))
         G.eval()
         return losses

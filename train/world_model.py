@@ -7,11 +7,13 @@ flow field that warps the current frame plus a residual for what the warp cannot
 show: the camera moving through a textured room makes the next frame mostly the
 current one, moved, and a warp keeps its edges sharp where synthesising pixels
 blurs them (on 2K samples, 4 epochs: homography error 0.64 against 0.84 for
-synthesised pixels). The state
-head predicts the change of state. ``D(s_t, a_t, s_t+1)`` sees both frames, both
-states and the action, with spectral normalisation on every layer (the paper's
-Figure 1). About 1.0 M generator and 0.1 M discriminator parameters, and no
-convolution at full resolution: ~140 GAN training samples/s on two CPU cores.
+synthesised pixels). The warp is a homography for the camera's own motion plus
+a flow field for the parallax on top, and training regresses it on the logged
+pair's optical flow (``train/motion.py``). The state head predicts the change
+of state. ``D(s_t, a_t, s_t+1)`` sees both frames, both states and the action,
+with spectral normalisation on every layer (the paper's Figure 1). About 1.2 M
+generator and 0.1 M discriminator parameters, and no convolution at full
+resolution: ~140 GAN training samples/s on two CPU cores.
 
 A :class:`WorldModel` bundles the generator with its normaliser statistics and
 labels what it predicts with the same detector and success rule as the logs.
@@ -32,7 +34,8 @@ from torch.nn.utils import spectral_norm
 from mghdata.errors import BadInputError
 from mghdata.target import TargetDetector, goal_reached
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""2: the homography head (version 1 checkpoints warped by the flow field alone)."""
 
 
 @dataclass(frozen=True)
@@ -52,6 +55,15 @@ def _identity_grid(image: torch.Tensor) -> torch.Tensor:
     """The sampling grid of "no motion" for ``grid_sample`` (B, H, W, 2) in [-1, 1]."""
     theta = torch.eye(2, 3, device=image.device).expand(image.shape[0], 2, 3)
     return F.affine_grid(theta, list(image.shape), align_corners=False)
+
+
+def _apply_homography(params: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
+    """Points of ``grid`` (B, H, W, 2) mapped by the homographies I + ``params`` (B, 8), in grid units."""
+    h = torch.cat([params, torch.zeros_like(params[:, :1])], 1).view(-1, 3, 3) + torch.eye(3, device=params.device)
+    points = torch.cat([grid, torch.ones_like(grid[..., :1])], -1).flatten(1, 2)  # (B, HW, 3)
+    mapped = points @ h.transpose(1, 2)
+    depth = mapped[..., 2:].clamp(min=0.1)  # a homography folding the frame over is not a camera motion
+    return (mapped[..., :2] / depth).view_as(grid)
 
 
 def _cond_map(cond: torch.Tensor, size: int) -> torch.Tensor:
@@ -86,10 +98,22 @@ class Generator(nn.Module):
         nn.init.zeros_(self.to_flow.bias)
         cells = (arch.image_size // 16) ** 2  # the bottleneck is image_size / 16 on a side
         self.state_head = nn.Sequential(nn.Linear(4 * w * cells + c, 128), nn.ReLU(), nn.Linear(128, arch.state_dim))
+        # The camera's own motion moves the whole frame alike: a homography (8 numbers from the
+        # bottleneck and the condition) carries it, and the flow field above only the parallax
+        # on top. It starts as the identity.
+        self.homography_head = nn.Sequential(nn.Linear(4 * w * cells + c, 128), nn.ReLU(), nn.Linear(128, 8))
+        nn.init.zeros_(self.homography_head[-1].weight)
+        nn.init.zeros_(self.homography_head[-1].bias)
 
     def forward(self, image: torch.Tensor, state: torch.Tensor, action: torch.Tensor,
                 z: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Images in [-1, 1] (B, 3, H, W), normalised states; returns next image and next state."""
+        next_image, next_state, _ = self.predict_with_flow(image, state, action, z)
+        return next_image, next_state
+
+    def predict_with_flow(self, image: torch.Tensor, state: torch.Tensor, action: torch.Tensor,
+                          z: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``forward`` and the backward flow it warped the frame by, (B, 2, H, W) in pixels (x, y)."""
         cond = torch.cat([state, action], dim=1)
         c = self.cond(cond)
         if z is None:
@@ -104,12 +128,16 @@ class Generator(nn.Module):
         x = self.u3(torch.cat([x, e2], 1))
         # The next frame is this frame, moved: warp it by the predicted flow, then correct it.
         features = torch.cat([x, e1], 1)
-        flow = F.interpolate(self.to_flow(features), size=image.shape[-2:], mode="bilinear", align_corners=False)
-        grid = _identity_grid(image) + flow.permute(0, 2, 3, 1)
+        summary = torch.cat([b.flatten(1), cond], 1)
+        identity = _identity_grid(image)
+        parallax = F.interpolate(self.to_flow(features), size=image.shape[-2:], mode="bilinear", align_corners=False)
+        grid = _apply_homography(self.homography_head(summary), identity) + parallax.permute(0, 2, 3, 1)
+        flow = (grid - identity).permute(0, 3, 1, 2)
         warped = F.grid_sample(image, grid, mode="bilinear", padding_mode="border", align_corners=False)
         next_image = torch.clamp(warped + self.to_image(features), -1.0, 1.0)
-        next_state = state + self.state_head(torch.cat([b.flatten(1), cond], 1))
-        return next_image, next_state
+        next_state = state + self.state_head(summary)
+        pixels = torch.tensor([image.shape[-1] / 2, image.shape[-2] / 2], device=flow.device)
+        return next_image, next_state, flow * pixels[None, :, None, None]
 
 
 class Discriminator(nn.Module):
@@ -250,6 +278,10 @@ class WorldModel:
             raise BadInputError("no world-model checkpoint (expected generator.safetensors and its .json)", path)
         try:
             sidecar = json.loads(sidecar_path.read_text())
+            if sidecar.get("format_version") != FORMAT_VERSION:
+                raise BadInputError(f"is a world model of format {sidecar.get('format_version')}; this version of "
+                                    f"mghdata reads format {FORMAT_VERSION} (retrain it with `train gan`)",
+                                    sidecar_path)
             arch = Architecture(**sidecar["architecture"])
             normaliser = Normaliser(np.asarray(sidecar["state_mean"], np.float32),
                                     np.asarray(sidecar["state_std"], np.float32))

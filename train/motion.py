@@ -1,0 +1,57 @@
+"""Motion targets for the world model: the optical flow between logged frames.
+
+A warp-based generator learns its flow only through the pixel loss, and on the
+QuadRoom's fine texture that loss has a useful slope only within about a pixel of
+the right motion, so the flow learns slowly (20 epochs of 8K samples: homography
+error 0.30). The logged pair ``s_t -> s_t+1`` already shows the motion: DIS
+optical flow (OpenCV, ~3 ms a 64x64 pair) gives it per pixel, and warping
+``s_t`` by it scores 0.07 on the homography metric. Regressing the generator's
+flow on it gives the motion a direct target; the pixel loss still paints what a
+warp cannot show. The flow is only a training target: the model predicts it from
+``(s_t, a_t)`` alone.
+"""
+
+from __future__ import annotations
+
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
+import cv2
+import numpy as np
+
+
+class OpticalFlow:
+    """Backward flow (pixels) of frame pairs: ``next(x) = current(x + flow(x))``, the way ``grid_sample`` warps.
+
+    Computed on ``workers`` threads (OpenCV releases the GIL), one DIS instance per thread.
+    """
+
+    def __init__(self, workers: int = 2) -> None:
+        self.workers = max(1, workers)
+        self._local = threading.local()
+
+    def _dis(self) -> cv2.DISOpticalFlow:
+        if not hasattr(self._local, "dis"):
+            dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST)
+            dis.setFinestScale(0)  # full resolution: at 64x64 the coarser default misses half the motion
+            self._local.dis = dis
+        return self._local.dis
+
+    def __call__(self, current: np.ndarray, next_: np.ndarray) -> np.ndarray:
+        """(N, H, W, 3) uint8 pairs -> (N, 2, H, W) float32 flow in pixels (x, y)."""
+        def run(rows: np.ndarray) -> list[np.ndarray]:
+            dis = self._dis()
+            return [dis.calc(cv2.cvtColor(next_[i], cv2.COLOR_RGB2GRAY),
+                             cv2.cvtColor(current[i], cv2.COLOR_RGB2GRAY), None) for i in rows]
+
+        chunks = [c for c in np.array_split(np.arange(len(current)), self.workers) if len(c)]
+        with ThreadPoolExecutor(self.workers) as pool:
+            flows = [f for part in pool.map(run, chunks) for f in part]
+        return np.stack(flows).transpose(0, 3, 1, 2).astype(np.float32)
+
+
+def warp(current: np.ndarray, flow: np.ndarray) -> np.ndarray:
+    """``current`` (H, W, 3) moved by a backward ``flow`` (2, H, W) in pixels, as the generator warps."""
+    h, w = current.shape[:2]
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+    return cv2.remap(current, xs + flow[0], ys + flow[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
