@@ -270,6 +270,10 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="smoke run: " + ", ".join(f"{k}={v}"
                                                                                      for k, v in QUICK.items()))
     args = parser.parse_args()
+    try:  # before the MGH run, not after it
+        import stable_baselines3
+    except ImportError:
+        raise SystemExit("bench_mgh_vs_sb3: stable-baselines3 is not installed; pip install -e '.[bench]'") from None
     torch.set_num_threads(args.threads)
     load_before, started = os.getloadavg(), time.time()
     if args.skip_mgh:
@@ -287,8 +291,6 @@ def main() -> None:
         print(f"mgh: run in {run} ({time.time() - t0:.0f} s with dataset loading; reuse with --skip-mgh {run})")
     mgh = mgh_result(run)
     torch.set_num_threads(args.threads)
-    import stable_baselines3
-
     sb3 = sb3_side(cfg)
     rows = [headline("MGH (ours)", mgh, cfg.success_threshold),
             headline(f"SB3 {stable_baselines3.__version__} DDPG+HER", sb3, cfg.success_threshold)]
