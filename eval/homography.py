@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import threading
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 
@@ -109,6 +110,14 @@ def _score(sift: _Sift, f_current: tuple, f_real: tuple, f_generated: tuple, cfg
     return PairScore(error, "scored", len(support), len(gen_support))
 
 
+def map_in_threads(run: Callable[[np.ndarray], list], n: int, workers: int) -> list:
+    """``run`` on ``workers`` contiguous chunks of ``range(n)`` at once, results in order (for OpenCV
+    work, which releases the GIL)."""
+    chunks = [c for c in np.array_split(np.arange(n), workers) if len(c)]
+    with ThreadPoolExecutor(workers) as pool:
+        return [item for part in pool.map(run, chunks) for item in part]
+
+
 class HomographyScorer:
     """Scores batches of pairs on ``workers`` threads (SIFT releases the GIL).
 
@@ -143,9 +152,7 @@ class HomographyScorer:
             return [_score(sift, self._cached(current[i]), self._cached(real_next[i]),
                            sift.features(generated_next[i]), self.cfg) for i in rows]
 
-        chunks = [c for c in np.array_split(np.arange(len(current)), self.workers) if len(c)]
-        with ThreadPoolExecutor(self.workers) as pool:
-            return [score for part in pool.map(run, chunks) for score in part]
+        return map_in_threads(run, len(current), self.workers)
 
 
 def summarise(scores: list[PairScore], cfg: HomographyConfig = HomographyConfig()) -> dict:

@@ -14,10 +14,11 @@ warp cannot show. The flow is only a training target: the model predicts it from
 from __future__ import annotations
 
 import threading
-from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import numpy as np
+
+from eval.homography import map_in_threads
 
 
 class OpticalFlow:
@@ -44,10 +45,7 @@ class OpticalFlow:
             return [dis.calc(cv2.cvtColor(next_[i], cv2.COLOR_RGB2GRAY),
                              cv2.cvtColor(current[i], cv2.COLOR_RGB2GRAY), None) for i in rows]
 
-        chunks = [c for c in np.array_split(np.arange(len(current)), self.workers) if len(c)]
-        with ThreadPoolExecutor(self.workers) as pool:
-            flows = [f for part in pool.map(run, chunks) for f in part]
-        return np.stack(flows).transpose(0, 3, 1, 2).astype(np.float32)
+        return np.stack(map_in_threads(run, len(current), self.workers)).transpose(0, 3, 1, 2).astype(np.float32)
 
 
 def warp(current: np.ndarray, flow: np.ndarray) -> np.ndarray:
