@@ -1,8 +1,11 @@
 """Closed-loop evaluation of a goal policy on held-out QuadRoom seeds (``mghdata eval policy``).
 
 Episodes run in lockstep over a pool of envs so the policy sees one batch per
-tick. Seeds start at :data:`HELD_OUT_SEED`, a range training never draws from.
-An episode ends in success, collision or timeout (the env's ``max_steps``).
+tick. Training flies seeds below :data:`HELD_OUT_SEED`; the evaluations during
+training (the learning curves, and the choice of the run's kept policy) fly seeds
+from :data:`HELD_OUT_SEED`, and ``eval policy`` flies seeds from :data:`TEST_SEED`,
+which no training run has seen or been chosen on. An episode ends in success,
+collision or timeout (the env's ``max_steps``).
 """
 
 from __future__ import annotations
@@ -16,12 +19,14 @@ import numpy as np
 from mghdata.envs.quadroom import QuadRoomEnv
 
 HELD_OUT_SEED = 1_000_000_000
-"""First seed of the evaluation episodes; training episodes draw seeds below it."""
+"""First seed of the evaluations during training (validation); training episodes draw seeds below it."""
+TEST_SEED = 1_500_000_000
+"""First seed of ``eval policy`` (test): unseen by training and by the choice of the kept policy."""
 _POOL = 25
 
 
 def fly_policy(policy: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray], episodes: int = 50,
-               seed: int = HELD_OUT_SEED, max_steps: int = 100, image_size: int = 64) -> dict:
+               seed: int = TEST_SEED, max_steps: int = 100, image_size: int = 64) -> dict:
     """Fly ``policy(images, states, goals) -> actions`` for ``episodes`` episodes; success, collision, time."""
     envs = [QuadRoomEnv(image_size=image_size, max_steps=max_steps) for _ in range(min(episodes, _POOL))]
     dt = 1.0 / envs[0].sim.control_rate_hz
@@ -78,7 +83,12 @@ def convergence(real_samples: list[int], success: list[float], threshold: float 
             "samples_to_convergence": converged}
 
 
-def eval_policy(run: str | Path, episodes: int = 50, out: str | Path | None = None, seed: int = HELD_OUT_SEED,
+def best_evaluation(success: list[float]) -> int:
+    """Index of the best evaluation of a learning curve, the latest of equals (more training, same score)."""
+    return len(success) - 1 - int(np.argmax(success[::-1]))
+
+
+def eval_policy(run: str | Path, episodes: int = 50, out: str | Path | None = None, seed: int = TEST_SEED,
                 max_steps: int = 100) -> dict:
     """``mghdata eval policy``: load a run's (or a file's) policy, fly it, optionally write metrics.json."""
     from train.goal_policy import GoalPolicy

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from eval.policy import convergence
+from eval.policy import best_evaluation, convergence
 from mghdata.errors import BadArgumentError, BadInputError
 from train.ddpg import EpisodeBuffer
 from train.goal_policy import GoalPolicy
@@ -67,6 +67,18 @@ def test_run_folder_has_config_checkpoints_and_summary(runs: dict[str, Path]) ->
         (run / "evals.jsonl").read_text().splitlines())
     assert any((run / "tensorboard").iterdir())
     assert summary(run)["convergence"]["threshold"] == 0.9
+
+
+def test_the_run_keeps_its_best_evaluation_or_with_keep_best_off_its_last(
+        runs: dict[str, Path], quad_dataset: Path, tmp_path: Path) -> None:
+    assert best_evaluation([0.0, 0.9, 0.4, 0.9, 0.5]) == 3 and best_evaluation([0.2]) == 0
+    last = train(tiny(quad_dataset, tmp_path / "last", "ddpg", keep_best=False), progress=False)
+    for run, keep_best in ((runs["ddpg"], True), (runs["mgh"], True), (last, False)):
+        evals = [json.loads(line) for line in (run / "evals.jsonl").read_text().splitlines()]
+        chosen = evals[best_evaluation([e["success_rate"] for e in evals]) if keep_best else -1]["real_samples"]
+        kept = (run / "checkpoints" / "policy.safetensors").read_bytes()
+        assert kept == (run / "checkpoints" / f"policy-{chosen:06d}.safetensors").read_bytes()
+        assert summary(run)["kept_policy"] == chosen
 
 
 def test_policy_checkpoint_round_trip_and_damage(runs: dict[str, Path], tmp_path: Path) -> None:
@@ -166,4 +178,4 @@ def test_ctrl_c_keeps_the_policy_and_the_summary(quad_dataset: Path, tmp_path: P
         train(tiny(quad_dataset, out, "ddpg-her", real_samples=100_000, eval_every=100_000), progress=False)
     s = summary(out)
     assert s["interrupted"] and 0 < s["real_samples"] < 100_000
-    GoalPolicy.load(out)  # the last policy is saved and loads
+    GoalPolicy.load(out)  # the kept policy is there and loads

@@ -34,8 +34,9 @@ def test_paper_scale_dataset_and_subsets(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_mgh_learns_the_flight_task_from_expert_data(tmp_path: Path) -> None:
-    """MGH on 6K expert samples and a 2-epoch world model flies held-out seeds to the target far more
-    often than the untrained policy after 3K real samples (5 min 17 s on 2 cores)."""
+    """MGH on 6K expert samples and a 2-epoch world model: after 3K real samples its kept policy (the best
+    evaluation) flies unseen test seeds to the target far more often than the untrained policy (5 min on
+    2 cores)."""
     from eval.policy import fly_policy
     from train.gan import GanConfig
     from train.gan import train as train_gan

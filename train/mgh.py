@@ -41,7 +41,7 @@ import numpy as np
 import torch
 import yaml
 
-from eval.policy import HELD_OUT_SEED, convergence, fly_policy
+from eval.policy import HELD_OUT_SEED, best_evaluation, convergence, fly_policy
 from mghdata.envs.quadroom import QuadRoomEnv
 from mghdata.errors import BadArgumentError, BadInputError
 from mghdata.outputs import check_output, remove_path
@@ -94,6 +94,9 @@ class MghConfig(DDPGConfig):
     eval_episodes: int = 20
     success_threshold: float = 0.9
     """Success rate that counts as converged (see ``eval.policy.convergence``)."""
+    keep_best: bool = True
+    """The run's policy is its best evaluation (the latest of equals), as Stable-Baselines3's EvalCallback
+    keeps a best model: the curves oscillate, and the last checkpoint may be a trough. False keeps the last."""
     bc_weight: float = 2.0
     """Q-filtered behaviour cloning of the expert rows (Nair et al. 2018): keeps the pre-trained actor near
     the demonstrations where the critic cannot yet tell better; 0 is the paper's plain DDPG."""
@@ -260,11 +263,16 @@ def train(cfg: MghConfig, overwrite: bool = False, progress: bool = True) -> Pat
     real, episode, next_eval, gan_steps, interrupted = 0, 0, 0, 0, False
     total = cfg.offline_rounds if cfg.offline else cfg.real_samples
 
+    kept = run.path / "checkpoints" / "policy.safetensors"
+
     def evaluate() -> None:
         result = fly_policy(policy, cfg.eval_episodes, HELD_OUT_SEED, cfg.max_steps, encoder.image_size)
         run.log_eval({"real_samples": real, "episode": episode, **{k: v for k, v in result.items()
                                                                    if k != "outcomes"}})
-        policy.save(run.path / "checkpoints" / f"policy-{real:06d}.safetensors", {"real_samples": real})
+        extra = {"real_samples": real, "success_rate": result["success_rate"]}
+        policy.save(run.path / "checkpoints" / f"policy-{real:06d}.safetensors", extra)
+        if cfg.keep_best and best_evaluation([e["success_rate"] for e in run.evals]) == len(run.evals) - 1:
+            policy.save(kept, extra)
 
     try:
         evaluate()
@@ -319,7 +327,8 @@ def train(cfg: MghConfig, overwrite: bool = False, progress: bool = True) -> Pat
             evaluate()
     except KeyboardInterrupt:
         interrupted = True
-    policy.save(run.path / "checkpoints" / "policy.safetensors", {"real_samples": real})
+    if not cfg.keep_best or not kept.exists():
+        policy.save(kept, {"real_samples": real})
     curve = ([e["real_samples"] for e in run.evals], [e["success_rate"] for e in run.evals])
     summary = {"variant": cfg.variant, "real_samples": real, "episodes": episode, "dataset_transitions":
                provenance["dataset_transitions"], "generated_transitions": buffer.generated,
@@ -327,6 +336,7 @@ def train(cfg: MghConfig, overwrite: bool = False, progress: bool = True) -> Pat
                "gradient_updates": updates, "updates_per_s": round(updates / max(update_time, 1e-9), 1),
                "wall_time_s": round(time.time() - run.started, 1), "encoder_loss": encoder_loss,
                "final": run.evals[-1] if run.evals else None,
+               "kept_policy": json.loads(kept.with_suffix(".json").read_text()).get("real_samples"),
                "convergence": convergence(*curve, threshold=cfg.success_threshold), "interrupted": interrupted}
     (run.path / "summary.json").write_text(json.dumps(summary, indent=2))
     run.metrics.close()
