@@ -3,10 +3,12 @@
 RQ1: MGH trained with 2K, 5K, 8K and 10K expert samples (each with a world
 model fitted on the same subset). RQ2: DDPG, DDPG-HER, DDPG-GAN and MGH on the
 10K set. Every run flies the same budget of real samples and is evaluated on
-the same held-out seeds; curves are success rate vs real samples, mean ± std
-over seeds. Subsets and world models come from a homography study's work
-folder (``eval homography --study``: ``data-N`` and ``gan-N``) when given, else
-they are made here the same way. Finished runs are reused, so an interrupted
+the same held-out (validation) seeds; curves are success rate vs real samples,
+mean ± std over seeds. Each run's kept policy (its best evaluation) then flies
+separate test seeds, so the table also says how good the policy a user gets
+is. Subsets and world models come from a homography study's work folder
+(``eval homography --study``: ``data-N`` and ``gan-N``) when given, else they
+are made here the same way. Finished runs are reused, so an interrupted
 study resumes where it stopped.
 """
 
@@ -53,17 +55,23 @@ def _prepare(dataset: Path, work: Path, sizes: set[int], gan_epochs: int, seed: 
             train(GanConfig(dataset=str(subset), output=str(gan), epochs=gan_epochs, seed=seed), overwrite=True)
 
 
-def _one_run(cfg) -> str:
+def _one_run(job: tuple) -> str:
+    """Train one run (unless finished), then fly its kept policy on the test seeds (unless flown)."""
+    from eval.policy import eval_policy
     from train.mgh import train
 
-    if not (Path(cfg.output) / "summary.json").exists():
+    cfg, test_episodes = job
+    run = Path(cfg.output)
+    if not (run / "summary.json").exists():
         train(cfg, overwrite=True, progress=False)
+    if not (run / "test" / "metrics.json").exists():
+        eval_policy(run, test_episodes, run / "test", max_steps=cfg.max_steps)
     return cfg.output
 
 
 def study(dataset: str | Path, out: str | Path, rq1: bool = True, rq2: bool = True, seeds: int = 3,
           sizes: tuple[int, ...] = RQ1_SIZES, work: str | Path | None = None, real_samples: int = 10_000,
-          gan_epochs: int = 4, jobs: int = 2, overrides: dict | None = None) -> dict:
+          gan_epochs: int = 4, jobs: int = 2, overrides: dict | None = None, test_episodes: int = 50) -> dict:
     """Run (or reuse) every run of the plan into ``out/runs``, then write the report into ``out``."""
     from train.mgh import MghConfig
 
@@ -75,12 +83,13 @@ def study(dataset: str | Path, out: str | Path, rq1: bool = True, rq2: bool = Tr
     configs = [replace(MghConfig(dataset=str(work / f"data-{size}"), output=str(out / "runs" / f"{v}-{size}-seed{s}"),
                                  variant=v, world_model=str(work / f"gan-{size}"), real_samples=real_samples,
                                  seed=s, threads=threads), **(overrides or {})) for v, size, s in runs]
+    work_list = [(cfg, test_episodes) for cfg in configs]
     if jobs > 1:
         with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            list(pool.map(_one_run, configs))
+            list(pool.map(_one_run, work_list))
     else:
-        for cfg in configs:
-            _one_run(cfg)
+        for job in work_list:
+            _one_run(job)
     metrics = summarise(out / "runs", rq1, rq2, tuple(sizes))
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     write_report(metrics, out)
@@ -101,9 +110,11 @@ def _group(runs: list[Path], label: str) -> dict:
     converged = [s["convergence"]["samples_to_convergence"] for s in summaries]
     done = [c for c in converged if c is not None]
     final = [s["final"]["success_rate"] for s in summaries]
+    test = [json.loads((r / "test" / "metrics.json").read_text())["success_rate"] for r in runs]
     return {"label": label, "seeds": len(runs), "real_samples": grid.tolist(), "mean": values.mean(0).tolist(),
             "std": values.std(0).tolist(), "final_success": float(np.mean(final)),
-            "final_success_std": float(np.std(final)), "converged_runs": f"{len(done)}/{len(runs)}",
+            "final_success_std": float(np.std(final)), "kept_policy_test_success": float(np.mean(test)),
+            "kept_policy_test_success_std": float(np.std(test)), "converged_runs": f"{len(done)}/{len(runs)}",
             "samples_to_convergence": float(np.mean(done)) if len(done) == len(runs) else None,
             "samples_to_convergence_each": converged,
             "wall_time_s": float(np.mean([s["wall_time_s"] for s in summaries]))}
@@ -111,7 +122,7 @@ def _group(runs: list[Path], label: str) -> dict:
 
 def summarise(runs_dir: Path, rq1: bool, rq2: bool, sizes: tuple[int, ...]) -> dict:
     def runs_of(name: str) -> list[Path]:
-        return sorted(p for p in runs_dir.glob(f"{name}-seed*") if (p / "summary.json").exists())
+        return sorted(p for p in runs_dir.glob(f"{name}-seed*") if (p / "test" / "metrics.json").exists())
 
     metrics: dict = {}
     if rq1:
@@ -131,8 +142,8 @@ def summarise(runs_dir: Path, rq1: bool, rq2: bool, sizes: tuple[int, ...]) -> d
 def write_report(metrics: dict, out: Path) -> Path:
     plt = pyplot()
     images, tables = [], []
-    keys = ["label", "seeds", "final_success", "final_success_std", "converged_runs", "samples_to_convergence",
-            "wall_time_s"]
+    keys = ["label", "seeds", "final_success", "final_success_std", "kept_policy_test_success", "converged_runs",
+            "samples_to_convergence", "wall_time_s"]
     for key, title in (("rq1", "RQ1 (Figure 3): MGH by expert-data size"),
                        ("rq2", "RQ2 (Figure 4): variants with 10K expert samples")):
         if not metrics.get(key):
@@ -154,7 +165,8 @@ def write_report(metrics: dict, out: Path) -> Path:
     ratio = metrics.get("mgh_vs_ddpg_her")
     intro = ("<p>Success rate of the deterministic policy on held-out QuadRoom seeds vs real samples flown during "
              "training (the expert dataset is in the buffer from the start and not counted). Converged: the first "
-             "evaluation at ≥ 90 % after which none falls below 80 %.</p>")
+             "evaluation at ≥ 90 % after which none falls below 80 %. Kept policy: each run's best evaluation, flown "
+             "on separate test seeds.</p>")
     if ratio:
         intro += (f"<p>Samples to convergence: MGH {ratio['mgh']}, DDPG-HER {ratio['ddpg_her']}; "
                   f"MGH needs {ratio['fewer_samples_pct']} % fewer ({ratio['paper']}).</p>")

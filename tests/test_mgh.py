@@ -179,3 +179,27 @@ def test_ctrl_c_keeps_the_policy_and_the_summary(quad_dataset: Path, tmp_path: P
     s = summary(out)
     assert s["interrupted"] and 0 < s["real_samples"] < 100_000
     GoalPolicy.load(out)  # the kept policy is there and loads
+
+
+def test_study_runs_every_variant_reports_figures_and_resumes(quad_dataset: Path, gan_run: Path,
+                                                              tmp_path: Path) -> None:
+    from eval.mgh_study import study
+
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "data-100").symlink_to(quad_dataset)
+    (work / "gan-100").symlink_to(gan_run)
+    overrides = {k: v for k, v in TINY.items() if k != "real_samples"}
+    kw = {"rq1": False, "rq2": True, "seeds": 2, "sizes": (100,), "work": work, "real_samples": 30, "jobs": 1,
+          "overrides": overrides, "test_episodes": 3}
+    metrics = study(quad_dataset, tmp_path / "study", **kw)
+    assert [g["label"] for g in metrics["rq2"]] == ["ddpg", "ddpg-her", "ddpg-gan", "mgh"]
+    for g in metrics["rq2"]:
+        assert g["seeds"] == 2 and g["real_samples"][0] == 0 and g["real_samples"][-1] == 30
+        assert 0 <= g["kept_policy_test_success"] <= 1 and len(g["mean"]) == len(g["real_samples"])
+    tests = sorted((tmp_path / "study" / "runs").glob("*/test/metrics.json"))
+    assert len(tests) == 8 and all(json.loads(t.read_text())["episodes"] == 3 for t in tests)
+    assert (tmp_path / "study" / "report.html").exists() and (tmp_path / "study" / "rq2.png").exists()
+    stamps = [t.stat().st_mtime_ns for t in tests]
+    assert study(quad_dataset, tmp_path / "study", **kw) == metrics  # finished runs are reused, not redone
+    assert [t.stat().st_mtime_ns for t in tests] == stamps
