@@ -18,6 +18,7 @@ import json
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
+from itertools import repeat
 from pathlib import Path
 
 import numpy as np
@@ -55,12 +56,11 @@ def _prepare(dataset: Path, work: Path, sizes: set[int], gan_epochs: int, seed: 
             train(GanConfig(dataset=str(subset), output=str(gan), epochs=gan_epochs, seed=seed), overwrite=True)
 
 
-def _one_run(job: tuple) -> str:
+def _one_run(cfg, test_episodes: int) -> str:
     """Train one run (unless finished), then fly its kept policy on the test seeds (unless flown)."""
     from eval.policy import eval_policy
     from train.mgh import train
 
-    cfg, test_episodes = job
     run = Path(cfg.output)
     if not (run / "summary.json").exists():
         train(cfg, overwrite=True, progress=False)
@@ -83,13 +83,12 @@ def study(dataset: str | Path, out: str | Path, rq1: bool = True, rq2: bool = Tr
     configs = [replace(MghConfig(dataset=str(work / f"data-{size}"), output=str(out / "runs" / f"{v}-{size}-seed{s}"),
                                  variant=v, world_model=str(work / f"gan-{size}"), real_samples=real_samples,
                                  seed=s, threads=threads), **(overrides or {})) for v, size, s in runs]
-    work_list = [(cfg, test_episodes) for cfg in configs]
     if jobs > 1:
         with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            list(pool.map(_one_run, work_list))
+            list(pool.map(_one_run, configs, repeat(test_episodes)))
     else:
-        for job in work_list:
-            _one_run(job)
+        for cfg in configs:
+            _one_run(cfg, test_episodes)
     metrics = summarise(out / "runs", rq1, rq2, tuple(sizes))
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     write_report(metrics, out)

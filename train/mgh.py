@@ -263,9 +263,10 @@ def train(cfg: MghConfig, overwrite: bool = False, progress: bool = True) -> Pat
     real, episode, next_eval, gan_steps, interrupted = 0, 0, 0, 0, False
     total = cfg.offline_rounds if cfg.offline else cfg.real_samples
 
-    kept = run.path / "checkpoints" / "policy.safetensors"
+    kept, kept_at = run.path / "checkpoints" / "policy.safetensors", None
 
     def evaluate() -> None:
+        nonlocal kept_at
         result = fly_policy(policy, cfg.eval_episodes, HELD_OUT_SEED, cfg.max_steps, encoder.image_size)
         run.log_eval({"real_samples": real, "episode": episode, **{k: v for k, v in result.items()
                                                                    if k != "outcomes"}})
@@ -273,6 +274,7 @@ def train(cfg: MghConfig, overwrite: bool = False, progress: bool = True) -> Pat
         policy.save(run.path / "checkpoints" / f"policy-{real:06d}.safetensors", extra)
         if cfg.keep_best and best_evaluation([e["success_rate"] for e in run.evals]) == len(run.evals) - 1:
             policy.save(kept, extra)
+            kept_at = real
 
     try:
         evaluate()
@@ -327,8 +329,9 @@ def train(cfg: MghConfig, overwrite: bool = False, progress: bool = True) -> Pat
             evaluate()
     except KeyboardInterrupt:
         interrupted = True
-    if not cfg.keep_best or not kept.exists():
+    if not cfg.keep_best or kept_at is None:
         policy.save(kept, {"real_samples": real})
+        kept_at = real
     curve = ([e["real_samples"] for e in run.evals], [e["success_rate"] for e in run.evals])
     summary = {"variant": cfg.variant, "real_samples": real, "episodes": episode, "dataset_transitions":
                provenance["dataset_transitions"], "generated_transitions": buffer.generated,
@@ -336,7 +339,7 @@ def train(cfg: MghConfig, overwrite: bool = False, progress: bool = True) -> Pat
                "gradient_updates": updates, "updates_per_s": round(updates / max(update_time, 1e-9), 1),
                "wall_time_s": round(time.time() - run.started, 1), "encoder_loss": encoder_loss,
                "final": run.evals[-1] if run.evals else None,
-               "kept_policy": json.loads(kept.with_suffix(".json").read_text()).get("real_samples"),
+               "kept_policy": kept_at,
                "convergence": convergence(*curve, threshold=cfg.success_threshold), "interrupted": interrupted}
     (run.path / "summary.json").write_text(json.dumps(summary, indent=2))
     run.metrics.close()
