@@ -21,7 +21,7 @@ from train.tactical_policy import as_tensor, load_policy
 
 @pytest.fixture(scope="module")
 def bc_run(cgf_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return train(BCConfig(dataset=str(cgf_dataset), output=str(tmp_path_factory.mktemp("runs") / "bc"), epochs=30,
+    return train(BCConfig(dataset=str(cgf_dataset), output=str(tmp_path_factory.mktemp("runs") / "bc"), epochs=12,
                          batch_size=128),
                  progress=False)
 

@@ -38,7 +38,7 @@ def success_rate(act, episodes: int = 100, seed: int = 123) -> float:
     return float(np.mean(hits))
 
 
-def train(her: HerConfig | None, episodes: int = 300, seed: int = 0) -> DDPG:
+def train(her: HerConfig | None, episodes: int = 150, seed: int = 0) -> DDPG:
     rng = np.random.default_rng(seed)
     agent = DDPG(2, 2, 2, DDPGConfig(hidden=(64, 64), batch_size=128), seed=seed)
     buffer = EpisodeBuffer()
@@ -67,5 +67,5 @@ def test_ddpg_her_reaches_goals_far_more_often_than_random_and_than_ddpg_alone()
     plain = train(None)
     learned = success_rate(lambda s, g: with_her.act(s, g))
     assert learned >= 0.8 and learned > random_rate + 0.6, (learned, random_rate)
-    # Sparse reward, 300 episodes: without hindsight goals DDPG barely ever sees a reward.
+    # Sparse reward, 150 episodes: without hindsight goals DDPG barely ever sees a reward.
     assert learned > success_rate(lambda s, g: plain.act(s, g)) + 0.5

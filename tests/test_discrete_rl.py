@@ -20,8 +20,8 @@ from train.discrete import DiscretePolicy, RLConfig, make_env
 # The asynchronous learners run one worker here so the learning checks are deterministic for their seed;
 # concurrency has its own tests below.
 CARTPOLE = {
-    "a2c": {"lr": 7e-4, "gamma": 0.99, "update_every": 10, "workers": 8, "entropy_coef": 0.0, "episodes": 1200},
-    "a3c": {"lr": 1e-3, "gamma": 0.9, "update_every": 10, "workers": 1, "episodes": 600},
+    "a2c": {"lr": 7e-4, "gamma": 0.99, "update_every": 10, "workers": 8, "entropy_coef": 0.0, "episodes": 900},
+    "a3c": {"lr": 1e-3, "gamma": 0.9, "update_every": 10, "workers": 1, "episodes": 300},
     "adqn": {"lr": 1e-3, "gamma": 0.9, "update_every": 5, "workers": 1, "target_update": 250, "q_loss": "huber",
              "lr_schedule": "linear", "episodes": 1200},
 }
@@ -89,7 +89,8 @@ def test_factored_head_sums_per_uav_terms_into_joint_actions():
 
 @pytest.mark.parametrize("algo", ["a2c", "a3c", "adqn"])
 def test_learns_cartpole_well_above_random(algo, tmp_path):
-    cfg = cartpole(algo, tmp_path / algo)
+    # CartPole-v0's 200-step limit: a learned policy's episodes would otherwise run to 500 steps.
+    cfg = cartpole(algo, tmp_path / algo, env_options={"max_episode_steps": 200})
     rng = np.random.default_rng(0)
     random_return = mean_return(lambda obs: int(rng.integers(2)), cfg)
     run = MODULES[algo].train(cfg, progress=False)

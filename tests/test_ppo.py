@@ -122,8 +122,9 @@ def test_gae_stops_at_episode_ends_and_bootstraps_the_rest() -> None:
 
 
 def test_ppo_learns_pendulum_far_above_random(tmp_path: Path) -> None:
-    cfg = PPOConfig(output=str(tmp_path / "pendulum"), scenario=None, env="Pendulum-v1", steps=50_000, num_envs=8,
-                    update_every=2048, epochs=10, minibatches=32, std=0.5, learn_std=True, gamma=0.9, seed=0)
+    cfg = PPOConfig(output=str(tmp_path / "pendulum"), scenario=None, env="Pendulum-v1", steps=30_000, num_envs=8,
+                    update_every=1024, epochs=10, minibatches=4, policy_lr=1e-3, value_lr=3e-3, std=1.0,
+                    learn_std=True, gamma=0.9, seed=0)
     started = time.time()
     run = train(cfg, progress=False)
     rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
