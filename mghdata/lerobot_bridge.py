@@ -20,6 +20,7 @@ import threading
 import warnings
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -169,6 +170,31 @@ def _prepared_episodes(reader: FlightLogReader, image_size: int, workers: int
                 pass
 
 
+@contextmanager
+def _lerobot_writing() -> Iterator[None]:
+    """Quiet, faster dataset writing through ``lerobot``, for the length of one conversion.
+
+    lerobot 0.4's ``save_episode`` embeds image bytes with a row-by-row ``datasets`` map that
+    rebuilds the feature schema for every frame (~2.5 ms a frame: two thirds of a tactical
+    conversion's time). Embedding is per row, so a batched map writes the same table; it is
+    swapped in here and put back afterwards.
+    """
+    import datasets
+    import lerobot.datasets.lerobot_dataset as writer
+    from datasets.table import embed_table_storage
+
+    def embed_batched(dataset: datasets.Dataset) -> datasets.Dataset:
+        fmt = dataset.format
+        return dataset.with_format("arrow").map(embed_table_storage, batched=True).with_format(**fmt)
+
+    datasets.disable_progress_bars()
+    row_by_row, writer.embed_images = writer.embed_images, embed_batched
+    try:
+        yield
+    finally:
+        writer.embed_images = row_by_row
+
+
 def _remove_empty_dirs(path: Path) -> None:
     """lerobot leaves its emptied image staging folders behind."""
     if path.is_dir():
@@ -183,10 +209,8 @@ def mcap_to_lerobot(log_path: str | Path, out: str | Path, image_size: int = 64,
                     overwrite: bool = False, progress: bool = True, workers: int = 1,
                     image_writer_threads: int = 0) -> ConversionSummary:
     """Convert a flight log to a LeRobot dataset at ``out`` (written whole or not at all)."""
-    import datasets
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    datasets.disable_progress_bars()
     if not 8 <= image_size <= 1024:
         raise BadArgumentError(f"--image-size must be between 8 and 1024, got {image_size}")
     reader = FlightLogReader(log_path)
@@ -198,7 +222,7 @@ def mcap_to_lerobot(log_path: str | Path, out: str | Path, image_size: int = 64,
     desired = np.asarray(recording.get("desired_goal", DESIRED_GOAL), np.float32)
     out = Path(out)
     episodes = frames = skipped = 0
-    with staged_output(out, overwrite) as staging, Progress(disable=not progress) as bar:
+    with staged_output(out, overwrite) as staging, _lerobot_writing(), Progress(disable=not progress) as bar:
         task = bar.add_task("converting episodes", total=None)
         dataset = LeRobotDataset.create(
             repo_id=repo_id or f"mghdata/{out.name}", fps=fps, features=quad_features(image_size, action_dim),
@@ -247,13 +271,11 @@ def tactical_to_lerobot(log: str | Path | FlightLogReader, out: str | Path, repo
     by the horizon), and ``agent_index`` / ``log_episode`` to find the agents of one engagement.
     As for the quadcopter, the last frame is the terminal observation: no-op action, reward 0.
     """
-    import datasets
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from mghdata.log.schemas import TOPIC_TACTICAL_OBSERVATION, TOPIC_TACTICAL_REWARD
     from mghdata.tactical.log import TERMINAL_OUTCOMES, check_tactical_log, iter_tactical_episodes, tactical_features
 
-    datasets.disable_progress_bars()
     reader = log if isinstance(log, FlightLogReader) else FlightLogReader(log)
     recording = check_tactical_log(reader)
     features = tactical_features(recording)
@@ -264,7 +286,7 @@ def tactical_to_lerobot(log: str | Path | FlightLogReader, out: str | Path, repo
     out = Path(out)
     episodes = frames = skipped = 0
     topics = (TOPIC_EPISODE, TOPIC_TACTICAL_OBSERVATION, TOPIC_ACTION, TOPIC_TACTICAL_REWARD)
-    with staged_output(out, overwrite) as staging, Progress(disable=not progress) as bar:
+    with staged_output(out, overwrite) as staging, _lerobot_writing(), Progress(disable=not progress) as bar:
         task = bar.add_task("converting episodes", total=None)
         dataset = LeRobotDataset.create(repo_id=repo_id or f"mghdata/{out.name}", fps=fps, features=features,
                                         root=staging, robot_type=recording.get("vehicle", "tactical-sim"),

@@ -55,6 +55,11 @@ def test_round_trip_keeps_actions_states_rewards_exactly(sim_log: Path, quad_dat
     again = load_transitions(mcap_to_lerobot(back, tmp_path / "again", image_size=32, progress=False).path)
     first = load_transitions(quad_dataset)
     assert np.array_equal(again.images, first.images) and np.array_equal(again.actions, first.actions)
+    # the batched image embedding used while converting is lerobot's own again afterwards
+    import lerobot.datasets.lerobot_dataset as writer
+    from lerobot.datasets.utils import embed_images
+
+    assert writer.embed_images is embed_images
 
 
 def test_dataset_loads_in_lerobot_offline(quad_dataset: Path) -> None:
