@@ -1,7 +1,8 @@
 """World-model training throughput and homography evaluation speed at 64x64.
 
 Training: samples/s of the GAN and MSE objectives on 2 threads (random data of the
-real shapes, flow term included), and the projected wall time of the paper's 20
+real shapes, flow term included), in float32 and in bfloat16 autocast (``auto``
+picks it on CPUs with AVX512-BF16), and the projected wall time of the paper's 20
 epochs of 10K samples. The flow targets (DIS optical flow of each logged pair,
 computed once per sample in the first epoch) are timed on their own.
 Homography: pairs/s on one and two threads, cold (SIFT on all three frames) and
@@ -23,24 +24,26 @@ from eval.homography import HomographyScorer
 from mghdata.sim.room import CameraSpec, RoomRenderer, rotation_from_rpy
 from train.gan import GanConfig, gan_update
 from train.motion import OpticalFlow
-from train.world_model import Architecture, Discriminator, Generator
+from train.world_model import Architecture, Discriminator, Generator, images_to_tensor
 
 
-def training_rate(model: str, batch: int = 64, steps: int = 8) -> dict:
+def training_rate(model: str, precision: str, batch: int = 64, steps: int = 16) -> dict:
     torch.manual_seed(0)
     arch = Architecture()
     G, D = Generator(arch), Discriminator(arch)
     opt_g, opt_d = torch.optim.Adam(G.parameters(), 2e-4), torch.optim.Adam(D.parameters(), 2e-4)
-    b = {"image": torch.rand(batch, 3, 64, 64) * 2 - 1, "next_image": torch.rand(batch, 3, 64, 64) * 2 - 1,
+    frames = np.random.default_rng(0).integers(0, 256, (2, batch, 64, 64, 3), dtype=np.uint8)
+    b = {"image": images_to_tensor(frames[0]), "next_image": images_to_tensor(frames[1]),  # as training lays them out
          "state": torch.randn(batch, 6), "next_state": torch.randn(batch, 6), "action": torch.rand(batch, 4),
+         "previous_action": torch.rand(batch, 4),
          "flow": torch.randn(batch, 2, 64, 64)}
-    cfg = GanConfig(dataset="-", output="-", model=model)
+    cfg = GanConfig(dataset="-", output="-", model=model, precision=precision)
     gan_update(cfg, G, D, opt_g, opt_d, b)
     start = time.perf_counter()
     for _ in range(steps):
         gan_update(cfg, G, D, opt_g, opt_d, b)
     rate = steps * batch / (time.perf_counter() - start)
-    return {"what": f"train {model} (G {sum(p.numel() for p in G.parameters()) / 1e6:.2f} M, "
+    return {"what": f"train {model} {precision} (G {sum(p.numel() for p in G.parameters()) / 1e6:.2f} M, "
                     f"D {sum(p.numel() for p in D.parameters()) / 1e6:.2f} M params)",
             "per_s": rate, "paper_20x10K_min": 20 * 10_000 / rate / 60}
 
@@ -79,7 +82,7 @@ def homography_rate(workers: int, n: int = 200) -> list[dict]:
 
 def main() -> None:
     torch.set_num_threads(2)
-    rows = [training_rate("gan"), training_rate("mse")]
+    rows = [training_rate(model, precision) for model in ("gan", "mse") for precision in ("fp32", "bf16")]
     for workers in (1, 2):
         rows += [flow_rate(workers), *homography_rate(workers)]
     report("bench_world_model", rows, {"targets": "20 epochs x 10K <= 15 min; >= 200 homography pairs/s"})

@@ -71,8 +71,10 @@ def evaluate(model: WorldModel, data: Transitions, pairs: int = 500, horizon: in
     b = data.batch(rows)
     figures: dict = {"model": model.kind, "pairs": int(len(rows))}
     examples = {}
-    for name, actions in (("", b["action"]), ("action_zeroed_", np.zeros_like(b["action"]))):
-        images, states = model.predict(b["image"], b["state"], actions, seed=seed)
+    ablated = {"action": np.zeros_like(b["action"]), "previous_action": np.zeros_like(b["previous_action"])}
+    for name, inputs in (("", b), ("action_zeroed_", ablated)):  # ablated: every action input zeroed
+        images, states = model.predict(b["image"], b["state"], inputs["action"], seed=seed,
+                                       previous_actions=inputs["previous_action"])
         h = summarise(scorer.score(b["image"], b["next_image"], images), scorer.cfg)
         figures[f"{name}homography"] = h
         figures[f"{name}homography_error"] = h["error_mean"]
@@ -108,7 +110,8 @@ def rollout_drift(model: WorldModel, data: Transitions, horizon: int, seed: int 
     out = []
     for step in range(horizon):
         logged = data.batch(chains[:, step])
-        images, states = model.predict(images, states, logged["action"], seed=seed + step)
+        images, states = model.predict(images, states, logged["action"], seed=seed + step,
+                                       previous_actions=logged["previous_action"])
         out.append({"horizon": step + 1,
                     "psnr": float(np.mean([psnr(p, r) for p, r in zip(images, logged["next_image"])])),
                     "state_rmse": float(np.sqrt(np.mean((states - logged["next_state"]) ** 2)))})

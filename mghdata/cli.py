@@ -580,6 +580,9 @@ def train_gan(
     seed: Annotated[int | None, typer.Option(help="Seed [default: 0].")] = None,
     config: Annotated[Path | None, typer.Option(help="YAML file of GanConfig fields; flags override it.")] = None,
     device: Annotated[str | None, typer.Option(help="auto, cpu or cuda [default: auto].")] = None,
+    previous_action: Annotated[bool | None, typer.Option(
+        "--previous-action/--no-previous-action",
+        help="Condition on the action before a_t too (command latency) [default: no].")] = None,
     overwrite: Overwrite = False,
     resume: Annotated[bool, typer.Option("--resume", help="Continue the run in OUTPUT from its checkpoint.")] = False,
 ) -> None:
@@ -589,7 +592,8 @@ def train_gan(
     """
     from train.gan import GanConfig, train
 
-    flags = {"model": model, "epochs": steps, "batch_size": batch_size, "seed": seed, "device": device}
+    flags = {"model": model, "epochs": steps, "batch_size": batch_size, "seed": seed, "device": device,
+             "previous_action": previous_action}
     cfg = _build_config(GanConfig, config, flags, dataset=str(dataset), output=str(output))
     run = train(cfg, overwrite=overwrite, resume=resume)
     figures = json.loads((run / "fidelity.json").read_text())

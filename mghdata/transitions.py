@@ -45,11 +45,19 @@ class Transitions:
     def dones(self) -> np.ndarray:
         return self.frame_dones[self.index]
 
+    def previous_actions(self, frames: np.ndarray) -> np.ndarray:
+        """The action taken at the frame before each of ``frames``; zeros at an episode's first frame."""
+        frames = np.asarray(frames)
+        before = np.maximum(frames - 1, 0)
+        same = (frames > 0) & (self.episode_index[before] == self.episode_index[frames])
+        return np.where(same[:, None], self.actions[before], 0.0).astype(np.float32)
+
     def batch(self, rows: np.ndarray) -> dict[str, np.ndarray]:
-        """Transitions ``rows`` as arrays: obs, next obs, action, reward, done and goals."""
+        """Transitions ``rows`` as arrays: obs, next obs, action (and the one before), reward, done and goals."""
         i, j = self.index[rows], self.next_index[rows]
         return {
             "image": self.images[i], "state": self.states[i], "action": self.actions[i],
+            "previous_action": self.previous_actions(i),
             "reward": self.frame_rewards[i], "done": self.frame_dones[i],
             "next_image": self.images[j], "next_state": self.states[j],
             "achieved_goal": self.achieved_goals[i], "next_achieved_goal": self.achieved_goals[j],

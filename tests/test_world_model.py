@@ -14,9 +14,9 @@ from eval.homography import HomographyConfig, HomographyScorer, score_pair, summ
 from mghdata.errors import BadInputError
 from mghdata.sim.room import CameraSpec, RoomRenderer, rotation_from_rpy
 from mghdata.transitions import load_transitions
-from train.gan import GanConfig, train
+from train.gan import GanConfig, gan_update, train
 from train.motion import OpticalFlow, warp
-from train.world_model import Architecture, Generator, WorldModel
+from train.world_model import Architecture, Discriminator, Generator, WorldModel
 
 RENDERER = RoomRenderer()
 CAMERA = CameraSpec(64, 64)
@@ -107,6 +107,39 @@ def test_generator_starts_as_no_motion_and_its_homography_moves_the_frame() -> N
         _, _, flow = G.predict_with_flow(image, state, action)
     assert torch.allclose(flow[:, 0], torch.full_like(flow[:, 0], 2.0), atol=1e-4)
     assert flow[:, 1].abs().max() < 1e-4
+    # In bfloat16 the layers lose precision, but the warp stays float32: a slight zoom and a move of
+    # 1.3 pixels come out as in float32 (bfloat16 keeps 8 bits: 1.01 would become 1.0078).
+    with torch.no_grad():
+        G.homography_head[-1].bias[0], G.homography_head[-1].bias[2] = 0.01, 1.3 * 2 / 32
+        _, _, flow = G.predict_with_flow(image, state, action)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            warped, _, flow_bf16 = G.predict_with_flow(image, state, action)
+    assert warped.dtype == torch.float32 and flow_bf16.dtype == torch.float32
+    assert torch.allclose(flow_bf16, flow, atol=1e-4)
+
+
+def test_bf16_and_fp32_updates_agree() -> None:
+    """One GAN step in each precision from the same weights: the same losses to bfloat16's precision,
+    and the discriminator takes gradients again after the generator's step."""
+    import torch
+
+    arch = Architecture(image_size=32, width=8, disc_width=8)
+    gen = torch.Generator().manual_seed(0)
+    b = {"image": torch.rand(8, 3, 32, 32, generator=gen) * 2 - 1,
+         "next_image": torch.rand(8, 3, 32, 32, generator=gen) * 2 - 1,
+         "state": torch.randn(8, 6, generator=gen), "next_state": torch.randn(8, 6, generator=gen),
+         "action": torch.rand(8, 4, generator=gen), "previous_action": torch.rand(8, 4, generator=gen),
+         "flow": torch.randn(8, 2, 32, 32, generator=gen)}
+    losses = {}
+    for precision in ("fp32", "bf16"):
+        torch.manual_seed(0)
+        G, D = Generator(arch), Discriminator(arch)
+        opt_g, opt_d = torch.optim.Adam(G.parameters(), 2e-4), torch.optim.Adam(D.parameters(), 2e-4)
+        torch.manual_seed(1)
+        losses[precision] = gan_update(GanConfig(dataset="-", output="-", precision=precision), G, D, opt_g, opt_d, b)
+        assert all(p.requires_grad for p in D.parameters())
+    for key in ("d", "recon", "state", "flow"):
+        assert losses["bf16"][key] == pytest.approx(losses["fp32"][key], rel=0.05), key
 
 
 def test_training_lowers_reconstruction_and_keeps_the_discriminator_informative(gan_run: Path) -> None:
@@ -160,7 +193,7 @@ def test_checkpoint_round_trip_and_damage(gan_run: Path, quad_dataset: Path, tmp
         WorldModel.load(tmp_path / "copy.safetensors")
     sidecar["architecture"]["width"], sidecar["format_version"] = 16, 1
     (tmp_path / "copy.json").write_text(json.dumps(sidecar))
-    with pytest.raises(BadInputError, match="format 1; this version of mghdata reads format 2"):
+    with pytest.raises(BadInputError, match="format 1; this version of mghdata reads format 3"):
         WorldModel.load(tmp_path / "copy.safetensors")
     with pytest.raises(BadInputError, match="no world-model checkpoint"):
         WorldModel.load(tmp_path / "nothing")
@@ -183,6 +216,50 @@ def test_imagined_rollouts_are_batched_and_labelled(gan_run: Path, quad_dataset:
     second = (out["rollout"] == 0) & (out["step"] == 1)
     if second.any():
         assert np.array_equal(out["next_image"][first][0], out["image"][second][0])
+
+
+def test_previous_actions_are_the_logged_ones_and_zero_at_episode_starts(quad_dataset: Path) -> None:
+    data = load_transitions(quad_dataset)
+    frames = np.arange(len(data.images))
+    before = data.previous_actions(frames)
+    starts = np.r_[True, data.episode_index[1:] != data.episode_index[:-1]]
+    assert starts.sum() >= 2 and np.all(before[starts] == 0)
+    assert np.array_equal(before[~starts], data.actions[frames[~starts] - 1])
+    assert np.array_equal(data.batch(np.arange(5))["previous_action"], before[data.index[:5]])
+
+
+def test_a_previous_action_model_uses_it_saves_it_and_rolls_out_with_its_own_actions(tmp_path: Path) -> None:
+    import torch
+
+    from train.world_model import Normaliser
+
+    arch = Architecture(image_size=CUR.shape[1], width=8, previous_action=True)
+    torch.manual_seed(0)
+    G = Generator(arch)
+    with torch.no_grad():  # the homography starts as the identity whatever the inputs: make it depend on them
+        G.homography_head[-1].weight.normal_(0, 0.05)
+    model = WorldModel(G, Normaliser(np.zeros(6, np.float32), np.ones(6, np.float32)))
+    rng = np.random.default_rng(0)
+    images, states = CUR[:4], rng.normal(size=(4, 6)).astype(np.float32)
+    action, before = np.tile([0.0, 0.5, 0.0, 0.0], (4, 1)), np.tile([0.5, 0.0, 0.0, 0.0], (4, 1))
+    with pytest.raises(ValueError, match="previous action"):
+        model.predict(images, states, action, seed=0)
+    moved, _ = model.predict(images, states, action, seed=0, previous_actions=before)
+    other, _ = model.predict(images, states, action, seed=0, previous_actions=np.zeros_like(before))
+    assert np.abs(moved.astype(int) - other).mean() > 0.5  # the previous action changes the prediction
+
+    model.save(tmp_path / "g.safetensors")
+    again = WorldModel.load(tmp_path / "g.safetensors")
+    assert again.arch.previous_action
+    assert np.array_equal(again.predict(images, states, action, seed=0, previous_actions=before)[0], moved)
+
+    actions = iter([action, -action])
+    out = model.imagine(images, states, np.zeros((4, 4), np.float32), lambda *_: next(actions), horizon=2,
+                        seed=5, previous_actions=before)
+    second = out["step"] == 1
+    expected, _ = model.predict(out["image"][second], out["state"][second], -action[: second.sum()], seed=6,
+                                previous_actions=action[: second.sum()])
+    assert second.any() and np.array_equal(out["next_image"][second], expected)
 
 
 def test_resume_continues_the_run(quad_dataset: Path, tmp_path: Path) -> None:

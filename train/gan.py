@@ -14,6 +14,11 @@ A run folder holds ``config.yaml``, ``metrics.jsonl``, TensorBoard events,
 ``checkpoints/generator.safetensors`` (+ JSON sidecar with the architecture,
 normaliser and fidelity figures), ``checkpoints/trainer.pt`` for ``--resume``,
 and ``fidelity.json``: homography error, PSNR and state error on held-out episodes.
+
+Speed: the layers run in bfloat16 (autocast, float32 weights and warp) where the
+processor computes it natively, as on CPUs with AVX512-BF16/AMX; the
+discriminator judges real and generated transitions in one batch, and its
+weights take no gradient from the generator's step.
 """
 
 from __future__ import annotations
@@ -55,12 +60,16 @@ class GanConfig:
     flow_weight: float = 1.0
     """Weight of the flow term (smooth L1, pixels) against the logged pair's optical flow; 0 turns it off."""
     width: int = 24
+    previous_action: bool = False
+    """Condition the generator on a_t-1 as well as a_t (see ``Architecture.previous_action``)."""
     val_fraction: float = 0.1
     """Episodes held out for the fidelity figures."""
     eval_pairs: int = 256
     seed: int = 0
     device: str = "auto"
     threads: int = 2
+    precision: str = "auto"
+    """bf16 (autocast; float32 weights), fp32, or auto: bf16 where the device computes it natively."""
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -70,10 +79,21 @@ class GanConfig:
             raise BadArgumentError("--steps (epochs) must be at least 1 and the batch size at least 2")
         if not 0 < self.val_fraction < 1:
             raise BadArgumentError("--val-fraction must be between 0 and 1")
+        if self.precision not in ("auto", "bf16", "fp32"):
+            raise BadArgumentError(f"precision must be auto, bf16 or fp32, got {self.precision!r}")
 
 
 def _device(name: str) -> torch.device:
     return torch.device("cuda" if name == "auto" and torch.cuda.is_available() else ("cpu" if name == "auto" else name))
+
+
+def _autocast(precision: str, device: torch.device) -> torch.autocast:
+    """The mixed-precision context of ``precision``; ``auto`` is bf16 only where it is native (emulated
+    bf16 on a CPU without AVX512-BF16 is slower than float32)."""
+    if precision == "auto":
+        native = torch.cuda.is_bf16_supported() if device.type == "cuda" else torch.cpu._is_avx512_bf16_supported()
+        precision = "bf16" if native else "fp32"
+    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=precision == "bf16")
 
 
 def split_episodes(data: Transitions, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -107,7 +127,7 @@ class _Batches:
         t = {"image": images_to_tensor(b["image"]), "next_image": images_to_tensor(b["next_image"]),
              "state": torch.from_numpy(self.normaliser.encode(b["state"])),
              "next_state": torch.from_numpy(self.normaliser.encode(b["next_state"])),
-             "action": torch.from_numpy(b["action"])}
+             "action": torch.from_numpy(b["action"]), "previous_action": torch.from_numpy(b["previous_action"])}
         if self.optical_flow is not None:
             t["flow"] = torch.from_numpy(self._flow(rows, b))
         return {k: v.float().to(self.device) for k, v in t.items()}
@@ -141,7 +161,8 @@ def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progres
     if size % 16 or data.images.shape[2] != size:
         raise BadInputError(f"has {data.images.shape[1]}x{data.images.shape[2]} images; the world model needs "
                             "square frames a multiple of 16 on a side (convert with --image-size 64)", cfg.dataset)
-    arch = Architecture(image_size=size, action_dim=data.actions.shape[1], width=cfg.width)
+    arch = Architecture(image_size=size, action_dim=data.actions.shape[1], width=cfg.width,
+                        previous_action=cfg.previous_action)
     normaliser = Normaliser.fit(data.states[data.index[train_rows]])
     G, D = Generator(arch).to(device), Discriminator(arch).to(device)
     opt_g = torch.optim.Adam(G.parameters(), lr=cfg.lr, betas=(0.5, 0.999))
@@ -219,18 +240,27 @@ def multiscale_mse(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 def gan_update(cfg: GanConfig, G: Generator, D: Discriminator, opt_g: torch.optim.Optimizer,
-            opt_d: torch.optim.Optimizer, b: dict[str, torch.Tensor]) -> dict[str, float]:
+               opt_d: torch.optim.Optimizer, b: dict[str, torch.Tensor]) -> dict[str, float]:
     """One optimisation step of the chosen objective; returns the losses."""
-    fake_image, fake_state, flow = G.predict_with_flow(b["image"], b["state"], b["action"])
+    autocast = _autocast(cfg.precision, b["image"].device)
+    with autocast:
+        fake_image, fake_state, flow = G.predict_with_flow(b["image"], b["state"], b["action"],
+                                                           previous_action=b["previous_action"])
     out: dict[str, float] = {}
     if cfg.model == "gan":
-        real_logit = D(b["image"], b["next_image"], b["state"], b["action"], b["next_state"])
-        fake_logit = D(b["image"], fake_image.detach(), b["state"], b["action"], fake_state.detach())
+        with autocast:  # real and generated transitions in one batch
+            logits = D(b["image"].repeat(2, 1, 1, 1), torch.cat([b["next_image"], fake_image.detach()]),
+                       b["state"].repeat(2, 1), b["action"].repeat(2, 1),
+                       torch.cat([b["next_state"], fake_state.detach()])).float()
+        real_logit, fake_logit = logits.chunk(2)
         d_loss = F.relu(1 - real_logit).mean() + F.relu(1 + fake_logit).mean()
         opt_d.zero_grad(set_to_none=True)
         d_loss.backward()
         opt_d.step()
-        adversarial = -D(b["image"], fake_image, b["state"], b["action"], fake_state).mean()
+        D.requires_grad_(False)  # the generator's step needs D's gradient to its input only
+        with autocast:
+            adversarial = -D(b["image"], fake_image, b["state"], b["action"], fake_state).float().mean()
+        D.requires_grad_(True)
         out.update(d=d_loss.item(), d_real=real_logit.mean().item(), d_fake=fake_logit.mean().item(),
                    adversarial=adversarial.item())
     else:
@@ -253,7 +283,7 @@ def gan_update(cfg: GanConfig, G: Generator, D: Discriminator, opt_g: torch.opti
 def _validation(G: Generator, batches: _Batches, rows: np.ndarray, limit: int = 512) -> dict[str, float]:
     b = batches(rows[:limit])
     z = torch.zeros(len(rows[:limit]), G.arch.noise_dim, device=b["image"].device)
-    image, state = G(b["image"], b["state"], b["action"], z)
+    image, state = G(b["image"], b["state"], b["action"], z, b["previous_action"])
     mse = F.mse_loss(image, b["next_image"]).item()
     return {"val_recon": mse, "val_state": F.mse_loss(state, b["next_state"]).item(),
             "val_psnr": float(10 * np.log10(4.0 / max(mse, 1e-8)))}

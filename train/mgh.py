@@ -308,7 +308,8 @@ def train(cfg: MghConfig, overwrite: bool = False, progress: bool = True) -> Pat
 
                     imagined = model.imagine(data.images[starts], data.states[starts],
                                              np.tile(DESIRED_GOAL, (len(starts), 1)), explore, cfg.horizon,
-                                             seed=int(rng.integers(2**31)))
+                                             seed=int(rng.integers(2**31)),
+                                             previous_actions=data.previous_actions(starts))
                     row["generated"] = add_imagined(buffer, policy, imagined)
                     for _ in range(cfg.gan_updates if online_gan else 0):
                         row.update({f"gan_{k}": v for k, v in online_gan.update(

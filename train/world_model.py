@@ -1,8 +1,8 @@
 """The world model: a conditional generator of next frames and states, and its discriminator.
 
 ``G(image_t, state_t, action_t, z) -> (image_t+1, state_t+1)`` is a small U-Net:
-the condition (normalised state and action) is broadcast as extra input channels
-and again at the 4x4 bottleneck, so every layer sees the action. Its output is a
+the condition (normalised state and action) is a bias of the first layer and is
+broadcast as extra channels at the 4x4 bottleneck, so every layer sees the action. Its output is a
 flow field that warps the current frame plus a residual for what the warp cannot
 show: the camera moving through a textured room makes the next frame mostly the
 current one, moved, and a warp keeps its edges sharp where synthesising pixels
@@ -13,7 +13,8 @@ pair's optical flow (``train/motion.py``). The state head predicts the change
 of state. ``D(s_t, a_t, s_t+1)`` sees both frames, both states and the action,
 with spectral normalisation on every layer (the paper's Figure 1). About 1.2 M
 generator and 0.1 M discriminator parameters, and no convolution at full
-resolution: ~140 GAN training samples/s on two CPU cores.
+resolution: ~170-200 GAN training samples/s on two CPU cores in bfloat16
+(``train/gan.py``), ~140 in float32.
 
 A :class:`WorldModel` bundles the generator with its normaliser statistics and
 labels what it predicts with the same detector and success rule as the logs.
@@ -34,8 +35,8 @@ from torch.nn.utils import spectral_norm
 from mghdata.errors import BadInputError
 from mghdata.target import TargetDetector, goal_reached
 
-FORMAT_VERSION = 2
-"""2: the homography head (version 1 checkpoints warped by the flow field alone)."""
+FORMAT_VERSION = 3
+"""3: the condition enters the first layers as a bias (2: as broadcast input channels; 1: no homography head)."""
 
 
 @dataclass(frozen=True)
@@ -47,8 +48,11 @@ class Architecture:
     noise_dim: int = 16
     width: int = 24
     """Channels of the generator's first encoder level; later levels double it, up to 4x."""
+    previous_action: bool = False
+    """Also condition on the action before a_t: with the airframe's command latency, part of the
+    motion from t to t+1 is the previous command's (``train gan --previous-action``)."""
     disc_width: int = 16
-    """The same for the discriminator: it runs three times per step, so it is kept lean."""
+    """The same for the discriminator: it runs on three batches a step, so it is kept lean."""
 
 
 def _identity_grid(image: torch.Tensor) -> torch.Tensor:
@@ -70,11 +74,29 @@ def _cond_map(cond: torch.Tensor, size: int) -> torch.Tensor:
     return cond[:, :, None, None].expand(-1, -1, size, size)
 
 
+class ConditionedConv(nn.Module):
+    """A strided convolution of the frames plus a per-channel bias from the condition.
+
+    The same as convolving the condition broadcast as constant input channels (away from
+    the zero-padded border), but the frames need no gradient: on two CPU cores the
+    backward pass of a full-resolution input costs as much as the rest of a layer.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, cond_dim: int, spectral: bool = False) -> None:
+        super().__init__()
+        wrap = spectral_norm if spectral else (lambda module: module)
+        self.conv = wrap(nn.Conv2d(in_channels, out_channels, 4, 2, 1))
+        self.cond = wrap(nn.Linear(cond_dim, out_channels, bias=False))
+
+    def forward(self, image: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        return self.conv(image) + self.cond(cond)[:, :, None, None]
+
+
 class Generator(nn.Module):
     def __init__(self, arch: Architecture) -> None:
         super().__init__()
         self.arch = arch
-        w, c = arch.width, arch.state_dim + arch.action_dim
+        w, c = arch.width, arch.state_dim + arch.action_dim * (2 if arch.previous_action else 1)
         self.cond = nn.Sequential(nn.Linear(c, 32), nn.ReLU(), nn.Linear(32, 8))
 
         def down(i: int, o: int) -> nn.Module:
@@ -83,7 +105,9 @@ class Generator(nn.Module):
         def up(i: int, o: int) -> nn.Module:
             return nn.Sequential(nn.ConvTranspose2d(i, o, 4, 2, 1), nn.BatchNorm2d(o), nn.ReLU())
 
-        self.d1, self.d2, self.d3, self.d4 = down(3 + 8, w), down(w, 2 * w), down(2 * w, 4 * w), down(4 * w, 4 * w)
+        self.d1 = ConditionedConv(3, w, 8)
+        self.d1_act = nn.Sequential(nn.BatchNorm2d(w), nn.LeakyReLU(0.2))
+        self.d2, self.d3, self.d4 = down(w, 2 * w), down(2 * w, 4 * w), down(4 * w, 4 * w)
         self.bottleneck = nn.Sequential(nn.Conv2d(4 * w + 8 + arch.noise_dim, 4 * w, 3, 1, 1), nn.ReLU())
         self.u1, self.u2, self.u3 = up(8 * w, 4 * w), up(8 * w, 2 * w), up(4 * w, w)
         # pix2pix's outermost layer: the image comes straight from the 32x32 features, so no
@@ -106,19 +130,28 @@ class Generator(nn.Module):
         nn.init.zeros_(self.homography_head[-1].bias)
 
     def forward(self, image: torch.Tensor, state: torch.Tensor, action: torch.Tensor,
-                z: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """Images in [-1, 1] (B, 3, H, W), normalised states; returns next image and next state."""
-        next_image, next_state, _ = self.predict_with_flow(image, state, action, z)
+                z: torch.Tensor | None = None, previous_action: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Images in [-1, 1] (B, 3, H, W), normalised states; returns next image and next state.
+
+        ``previous_action`` is required by, and only used by, a generator with ``arch.previous_action``.
+        """
+        next_image, next_state, _ = self.predict_with_flow(image, state, action, z, previous_action)
         return next_image, next_state
 
     def predict_with_flow(self, image: torch.Tensor, state: torch.Tensor, action: torch.Tensor,
-                          z: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                          z: torch.Tensor | None = None, previous_action: torch.Tensor | None = None
+                          ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """``forward`` and the backward flow it warped the frame by, (B, 2, H, W) in pixels (x, y)."""
+        if self.arch.previous_action:
+            if previous_action is None:
+                raise ValueError("this world model is conditioned on the previous action; pass previous_action")
+            action = torch.cat([action, previous_action], dim=1)
         cond = torch.cat([state, action], dim=1)
         c = self.cond(cond)
         if z is None:
             z = torch.randn(image.shape[0], self.arch.noise_dim, device=image.device)
-        e1 = self.d1(torch.cat([image, _cond_map(c, image.shape[-1])], 1))
+        e1 = self.d1_act(self.d1(image, c))
         e2 = self.d2(e1)
         e3 = self.d3(e2)
         e4 = self.d4(e3)
@@ -129,13 +162,18 @@ class Generator(nn.Module):
         # The next frame is this frame, moved: warp it by the predicted flow, then correct it.
         features = torch.cat([x, e1], 1)
         summary = torch.cat([b.flatten(1), cond], 1)
-        identity = _identity_grid(image)
-        parallax = F.interpolate(self.to_flow(features), size=image.shape[-2:], mode="bilinear", align_corners=False)
-        grid = _apply_homography(self.homography_head(summary), identity) + parallax.permute(0, 2, 3, 1)
-        flow = (grid - identity).permute(0, 3, 1, 2)
-        warped = F.grid_sample(image, grid, mode="bilinear", padding_mode="border", align_corners=False)
-        next_image = torch.clamp(warped + self.to_image(features), -1.0, 1.0)
-        next_state = state + self.state_head(summary)
+        parallax, residual = self.to_flow(features), self.to_image(features)
+        # The warp is geometry and the heads are small: both run in float32 whatever precision the
+        # convolutions ran in, as sub-pixel motions need it (bfloat16 keeps 8 bits).
+        with torch.autocast(image.device.type, enabled=False):
+            summary = summary.float()
+            identity = _identity_grid(image)
+            parallax = F.interpolate(parallax.float(), size=image.shape[-2:], mode="bilinear", align_corners=False)
+            grid = _apply_homography(self.homography_head(summary), identity) + parallax.permute(0, 2, 3, 1)
+            flow = (grid - identity).permute(0, 3, 1, 2)
+            warped = F.grid_sample(image, grid, mode="bilinear", padding_mode="border", align_corners=False)
+            next_image = torch.clamp(warped + residual.float(), -1.0, 1.0)
+            next_state = state + self.state_head(summary)
         pixels = torch.tensor([image.shape[-1] / 2, image.shape[-2] / 2], device=flow.device)
         return next_image, next_state, flow * pixels[None, :, None, None]
 
@@ -144,18 +182,17 @@ class Discriminator(nn.Module):
     def __init__(self, arch: Architecture) -> None:
         super().__init__()
         w, c = arch.disc_width, 2 * arch.state_dim + arch.action_dim
-        self.cond = spectral_norm(nn.Linear(c, 8))
 
         def down(i: int, o: int) -> nn.Module:
             return nn.Sequential(spectral_norm(nn.Conv2d(i, o, 4, 2, 1)), nn.LeakyReLU(0.2))
 
-        self.body = nn.Sequential(down(6 + 8, w), down(w, 2 * w), down(2 * w, 4 * w), down(4 * w, 4 * w))
+        self.first = ConditionedConv(6, w, c, spectral=True)
+        self.body = nn.Sequential(nn.LeakyReLU(0.2), down(w, 2 * w), down(2 * w, 4 * w), down(4 * w, 4 * w))
         self.head = spectral_norm(nn.Linear(4 * w * (arch.image_size // 16) ** 2, 1))
 
     def forward(self, image: torch.Tensor, next_image: torch.Tensor, state: torch.Tensor, action: torch.Tensor,
                 next_state: torch.Tensor) -> torch.Tensor:
-        c = self.cond(torch.cat([state, action, next_state], 1))
-        x = torch.cat([image, next_image, _cond_map(c, image.shape[-1])], 1)
+        x = self.first(torch.cat([image, next_image], 1), torch.cat([state, action, next_state], 1))
         return self.head(self.body(x).flatten(1)).squeeze(1)
 
 
@@ -202,14 +239,20 @@ class WorldModel:
         return self.generator.arch
 
     @torch.no_grad()
-    def predict(self, images: np.ndarray, states: np.ndarray, actions: np.ndarray, seed: int | None = None
-                ) -> tuple[np.ndarray, np.ndarray]:
-        """Next frames (uint8) and next states (physical units) for a batch."""
+    def predict(self, images: np.ndarray, states: np.ndarray, actions: np.ndarray, seed: int | None = None,
+                previous_actions: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Next frames (uint8) and next states (physical units) for a batch.
+
+        ``previous_actions`` (the action before each, zeros at an episode's start) is needed when
+        the model was trained with ``--previous-action`` and ignored otherwise.
+        """
         generator = torch.Generator().manual_seed(seed) if seed is not None else None
         z = torch.randn(len(images), self.arch.noise_dim, generator=generator).to(self.device)
         s = torch.from_numpy(self.normaliser.encode(states).astype(np.float32)).to(self.device)
         a = torch.from_numpy(np.asarray(actions, np.float32)).to(self.device)
-        next_image, next_state = self.generator(images_to_tensor(images).to(self.device), s, a, z)
+        before = None if previous_actions is None or not self.arch.previous_action else \
+            torch.from_numpy(np.asarray(previous_actions, np.float32)).to(self.device)
+        next_image, next_state = self.generator(images_to_tensor(images).to(self.device), s, a, z, before)
         return tensor_to_images(next_image), self.normaliser.decode(next_state.cpu().numpy()).astype(np.float32)
 
     def label(self, images: np.ndarray, desired_goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -221,12 +264,14 @@ class WorldModel:
         return goals, goal_reached(goals, desired_goals).astype(np.float32)
 
     def imagine(self, images: np.ndarray, states: np.ndarray, desired_goals: np.ndarray, policy,
-                horizon: int, seed: int = 0) -> dict[str, np.ndarray]:
+                horizon: int, seed: int = 0, previous_actions: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Roll the model out ``horizon`` steps from real start states under ``policy``.
 
         ``policy(images, states, goals) -> actions`` is called on batches. Returns flat
         arrays of every imagined transition, with ``step`` and ``rollout`` indices;
-        rollouts stop contributing once they reach success.
+        rollouts stop contributing once they reach success. ``previous_actions`` are the
+        logged actions before the start states (``Transitions.previous_actions``); along a
+        rollout the previous action is the policy's own.
         """
         out: dict[str, list[np.ndarray]] = {k: [] for k in (
             "image", "state", "action", "next_image", "next_state", "achieved_goal", "next_achieved_goal",
@@ -235,7 +280,8 @@ class WorldModel:
         goals, _ = self.label(images, desired_goals)
         for step in range(horizon):
             actions = np.asarray(policy(images, states, desired_goals), np.float32)
-            next_images, next_states = self.predict(images, states, actions, seed=seed + step)
+            next_images, next_states = self.predict(images, states, actions, seed=seed + step,
+                                                    previous_actions=previous_actions)
             next_goals, rewards = self.label(next_images, desired_goals)
             rows = np.flatnonzero(alive)
             for key, value in (("image", images), ("state", states), ("action", actions),
@@ -246,7 +292,7 @@ class WorldModel:
             out["step"].append(np.full(len(rows), step))
             out["rollout"].append(rows)
             alive &= rewards == 0
-            images, states, goals = next_images, next_states, next_goals
+            images, states, goals, previous_actions = next_images, next_states, next_goals, actions
             if not alive.any():
                 break
         return {k: np.concatenate(v) for k, v in out.items()}
