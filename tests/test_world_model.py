@@ -118,6 +118,23 @@ def test_generator_starts_as_no_motion_and_its_homography_moves_the_frame() -> N
     assert torch.allclose(flow_bf16, flow, atol=1e-4)
 
 
+def test_conditioned_conv_is_a_convolution_of_frames_and_condition_channels() -> None:
+    """The split first layer computes exactly the convolution of the frames stacked with the condition
+    broadcast as constant channels, zero-padded border included."""
+    import torch
+    import torch.nn.functional as F
+
+    from train.world_model import ConditionedConv
+
+    torch.manual_seed(0)
+    layer = ConditionedConv(3, 5, 4)
+    image, cond = torch.randn(2, 3, 16, 16), torch.randn(2, 4)
+    stacked = torch.cat([image, cond[:, :, None, None].expand(-1, -1, 16, 16)], 1)
+    weight = torch.cat([layer.conv.weight, layer.cond.weight], 1)
+    expected = F.conv2d(stacked, weight, layer.conv.bias, stride=2, padding=1)
+    assert torch.allclose(layer(image, cond), expected, atol=1e-5)
+
+
 def test_bf16_and_fp32_updates_agree() -> None:
     """One GAN step in each precision from the same weights: the same losses to bfloat16's precision,
     and the discriminator takes gradients again after the generator's step."""

@@ -36,7 +36,7 @@ from mghdata.errors import BadInputError
 from mghdata.target import TargetDetector, goal_reached
 
 FORMAT_VERSION = 3
-"""3: the condition enters the first layers as a bias (2: as broadcast input channels; 1: no homography head)."""
+"""3: the first layers' condition weights apart from the frames' (2: one convolution of both; 1: no homography head)."""
 
 
 @dataclass(frozen=True)
@@ -75,21 +75,28 @@ def _cond_map(cond: torch.Tensor, size: int) -> torch.Tensor:
 
 
 class ConditionedConv(nn.Module):
-    """A strided convolution of the frames plus a per-channel bias from the condition.
+    """A strided 4x4 convolution of the frames and of the condition broadcast as constant channels.
 
-    The same as convolving the condition broadcast as constant input channels (away from
-    the zero-padded border), but the frames need no gradient: on two CPU cores the
-    backward pass of a full-resolution input costs as much as the rest of a layer.
+    The same function as convolving ``cat(image, condition map)``, zero border included (there the
+    condition's weights fall partly off the frame, which tells the layer where the border is), but
+    computed as the frames' convolution plus, per condition channel, the pattern its weights leave
+    on an all-ones map: the frames need no gradient, and on two CPU cores the backward pass of a
+    full-resolution input costs as much as the rest of a layer.
     """
 
     def __init__(self, in_channels: int, out_channels: int, cond_dim: int, spectral: bool = False) -> None:
         super().__init__()
         wrap = spectral_norm if spectral else (lambda module: module)
         self.conv = wrap(nn.Conv2d(in_channels, out_channels, 4, 2, 1))
-        self.cond = wrap(nn.Linear(cond_dim, out_channels, bias=False))
+        self.cond = wrap(nn.Conv2d(cond_dim, out_channels, 4, 2, 1, bias=False))
 
     def forward(self, image: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        return self.conv(image) + self.cond(cond)[:, :, None, None]
+        weight = self.cond.weight  # (out, cond, 4, 4)
+        ones = image.new_ones(1, 1, *image.shape[-2:])
+        # each condition channel's response to a constant 1: (cond, out, H/2, W/2)
+        patterns = F.conv2d(ones, weight.transpose(0, 1).reshape(-1, 1, 4, 4), stride=2, padding=1)
+        patterns = patterns.view(weight.shape[1], weight.shape[0], *patterns.shape[-2:])
+        return self.conv(image) + torch.einsum("bc,cohw->bohw", cond.to(patterns.dtype), patterns)
 
 
 class Generator(nn.Module):
