@@ -15,10 +15,10 @@ A run folder holds ``config.yaml``, ``metrics.jsonl``, TensorBoard events,
 normaliser and fidelity figures), ``checkpoints/trainer.pt`` for ``--resume``,
 and ``fidelity.json``: homography error, PSNR and state error on held-out episodes.
 
-Speed: the layers run in bfloat16 (autocast, float32 weights and warp) where the
-processor computes it natively, as on CPUs with AVX512-BF16/AMX; the
-discriminator judges real and generated transitions in one batch, and its
-weights take no gradient from the generator's step.
+Speed: the discriminator judges real and generated transitions in one batch,
+and its weights take no gradient from the generator's step; ``precision: bf16``
+(or ``auto``) runs the convolutions in bfloat16 autocast where the processor
+computes it natively, as on CPUs with AVX512-BF16/AMX.
 """
 
 from __future__ import annotations
@@ -68,8 +68,10 @@ class GanConfig:
     seed: int = 0
     device: str = "auto"
     threads: int = 2
-    precision: str = "auto"
-    """bf16 (autocast; float32 weights), fp32, or auto: bf16 where the device computes it natively."""
+    precision: str = "fp32"
+    """fp32, bf16 (autocast; float32 weights, warp and losses) or auto: bf16 where the device computes it
+    natively. bf16 trains the GAN ~1.35x faster here with the same homography error (0.228 at 8K), but
+    the MSE model came out 0.014-0.022 worse on one seed, so it is not the default."""
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:

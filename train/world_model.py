@@ -13,8 +13,8 @@ pair's optical flow (``train/motion.py``). The state head predicts the change
 of state. ``D(s_t, a_t, s_t+1)`` sees both frames, both states and the action,
 with spectral normalisation on every layer (the paper's Figure 1). About 1.2 M
 generator and 0.1 M discriminator parameters, and no convolution at full
-resolution: ~170-200 GAN training samples/s on two CPU cores in bfloat16
-(``train/gan.py``), ~140 in float32.
+resolution: ~140 GAN training samples/s on two CPU cores (~170-200 with
+``precision: bf16``, see ``train/gan.py``).
 
 A :class:`WorldModel` bundles the generator with its normaliser statistics and
 labels what it predicts with the same detector and success rule as the logs.
