@@ -70,8 +70,9 @@ class GanConfig:
     threads: int = 2
     precision: str = "fp32"
     """fp32, bf16 (autocast; float32 weights, warp and losses) or auto: bf16 where the device computes it
-    natively. bf16 trains the GAN ~1.35x faster here with the same homography error (0.228 at 8K), but
-    the MSE model came out 0.014-0.022 worse on one seed, so it is not the default."""
+    natively. bf16 trains the GAN ~1.35x faster here with the same homography error (0.228 at 8K), and
+    the MSE model with about the same as in fp32 (0.223 vs 0.228); fp32 stays the default until more
+    seeds than one say so."""
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
