@@ -1,8 +1,9 @@
 """The world model: a conditional generator of next frames and states, and its discriminator.
 
 ``G(image_t, state_t, action_t, z) -> (image_t+1, state_t+1)`` is a small U-Net:
-the condition (normalised state and action) is a bias of the first layer and is
-broadcast as extra channels at the 4x4 bottleneck, so every layer sees the action. Its output is a
+the condition (normalised state and action) is broadcast as extra channels of the
+first layer (``ConditionedConv``) and again at the 4x4 bottleneck, so every layer
+sees the action. Its output is a
 flow field that warps the current frame plus a residual for what the warp cannot
 show: the camera moving through a textured room makes the next frame mostly the
 current one, moved, and a warp keeps its edges sharp where synthesising pixels
