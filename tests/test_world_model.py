@@ -103,19 +103,67 @@ def test_generator_starts_as_no_motion_and_its_homography_moves_the_frame() -> N
     with torch.no_grad():
         next_image, _, flow = G.predict_with_flow(image, state, action)
         assert torch.allclose(next_image, image, atol=1e-5) and flow.abs().max() < 1e-6
-        G.homography_head[-1].bias[2] = 2 * 2 / 32  # x translation of 2 pixels, in grid units
+        G.camera_head[-1].bias[2] = 2 * 2 / 32  # x translation of 2 pixels, in grid units
         _, _, flow = G.predict_with_flow(image, state, action)
     assert torch.allclose(flow[:, 0], torch.full_like(flow[:, 0], 2.0), atol=1e-4)
     assert flow[:, 1].abs().max() < 1e-4
     # In bfloat16 the layers lose precision, but the warp stays float32: a slight zoom and a move of
     # 1.3 pixels come out as in float32 (bfloat16 keeps 8 bits: 1.01 would become 1.0078).
     with torch.no_grad():
-        G.homography_head[-1].bias[0], G.homography_head[-1].bias[2] = 0.01, 1.3 * 2 / 32
+        G.camera_head[-1].bias[0], G.camera_head[-1].bias[2] = 0.01, 1.3 * 2 / 32
         _, _, flow = G.predict_with_flow(image, state, action)
         with torch.autocast("cpu", dtype=torch.bfloat16):
             warped, _, flow_bf16 = G.predict_with_flow(image, state, action)
     assert warped.dtype == torch.float32 and flow_bf16.dtype == torch.float32
     assert torch.allclose(flow_bf16, flow, atol=1e-4)
+
+
+def test_camera_motion_is_a_pinhole_cameras_reprojection() -> None:
+    """Homography + inverse depth x translation moves each pixel where a pinhole camera that rotates
+    and translates sees the 3-D point behind it, for a finite motion and a scene of varying depth."""
+    import torch
+
+    from train.world_model import _camera_motion
+
+    rng = np.random.default_rng(0)
+    f = 1.2  # focal length in grid units
+    K, K_inv = np.diag([f, f, 1.0]), np.diag([1 / f, 1 / f, 1.0])
+    R = rotation_from_rpy(0.05, -0.08, 0.1)
+    T = np.array([0.2, -0.1, 0.3])
+    grid = rng.uniform(-1, 1, (1, 6, 7, 2))
+    depth = rng.uniform(1.0, 4.0, (1, 6, 7))
+    rays = np.concatenate([grid, np.ones((1, 6, 7, 1))], -1) @ K_inv  # (x / f, y / f, 1)
+    moved = (rays * depth[..., None]) @ R.T + T
+    expected = (moved @ K.T)[..., :2] / moved[..., 2:]
+    H, t = K @ R @ K_inv, K @ T
+    params = np.concatenate([(H / H[2, 2] - np.eye(3)).ravel()[:8], t / H[2, 2]])[None]
+    got = _camera_motion(torch.tensor(params), torch.tensor(1 / depth), torch.tensor(grid))
+    assert np.allclose(got.numpy(), expected, atol=1e-9)
+    # Without the depth the translation is a far plane's: the homography alone.
+    far = _camera_motion(torch.tensor(params[:, :8]), None, torch.tensor(grid)).numpy()
+    rotated = (np.concatenate([grid, np.ones((1, 6, 7, 1))], -1)) @ (H / H[2, 2]).T
+    assert np.allclose(far, rotated[..., :2] / rotated[..., 2:], atol=1e-9)
+
+
+def test_generator_moves_near_pixels_more_than_far_ones_when_it_translates() -> None:
+    """The translation's parallax scales with the inverse depth the generator reads off the frame."""
+    import torch
+
+    G = Generator(Architecture(image_size=32, width=8)).eval()
+    image = torch.rand(2, 3, 32, 32) * 2 - 1
+    state, action = torch.zeros(2, 6), torch.zeros(2, 4)
+    with torch.no_grad():
+        _, _, flow = G.predict_with_flow(image, state, action)
+        assert flow.abs().max() < 1e-6  # no translation yet: nothing moves whatever the depth
+        G.camera_head[-1].bias[8] = 0.1  # a sideways translation
+        G.to_flow_and_depth.weight[2] = 0.0
+        G.to_flow_and_depth.bias[2] = 1.0
+        _, _, flow = G.predict_with_flow(image, state, action)
+        inverse_depth = torch.nn.functional.softplus(torch.tensor(1.0))
+        assert torch.allclose(flow[:, 0], torch.full_like(flow[:, 0], float(inverse_depth * 0.1 * 16)), atol=1e-4)
+        G.to_flow_and_depth.bias[2] = 3.0  # nearer everywhere: more motion
+        _, _, nearer = G.predict_with_flow(image, state, action)
+    assert (nearer[:, 0] > flow[:, 0] + 1.0).all()
 
 
 def test_conditioned_conv_is_a_convolution_of_frames_and_condition_channels() -> None:
@@ -181,10 +229,11 @@ def test_predictions_have_the_right_shape_and_use_the_action(gan_run: Path, quad
     images, states = model.predict(b["image"], b["state"], b["action"], seed=0)
     assert images.shape == b["image"].shape and images.dtype == np.uint8
     assert states.shape == b["state"].shape and np.isfinite(states).all()
-    _, zeroed = model.predict(b["image"], b["state"], np.zeros_like(b["action"]), seed=0)
-    with_action = np.sqrt(np.mean((states - b["next_state"]) ** 2))
-    without = np.sqrt(np.mean((zeroed - b["next_state"]) ** 2))
-    assert with_action < 0.9 * without  # the next velocity follows the stick: the action must matter
+    # The motion follows the stick: with the action zeroed the next frames and states are worse.
+    zeroed_images, zeroed = model.predict(b["image"], b["state"], np.zeros_like(b["action"]), seed=0)
+    frame_error = np.mean((images.astype(float) - b["next_image"]) ** 2)
+    assert frame_error < 0.8 * np.mean((zeroed_images.astype(float) - b["next_image"]) ** 2)
+    assert np.sqrt(np.mean((states - b["next_state"]) ** 2)) < np.sqrt(np.mean((zeroed - b["next_state"]) ** 2))
 
 
 def test_checkpoint_round_trip_and_damage(gan_run: Path, quad_dataset: Path, tmp_path: Path) -> None:
@@ -210,7 +259,7 @@ def test_checkpoint_round_trip_and_damage(gan_run: Path, quad_dataset: Path, tmp
         WorldModel.load(tmp_path / "copy.safetensors")
     sidecar["architecture"]["width"], sidecar["format_version"] = 16, 1
     (tmp_path / "copy.json").write_text(json.dumps(sidecar))
-    with pytest.raises(BadInputError, match="format 1; this version of mghdata reads format 3"):
+    with pytest.raises(BadInputError, match="format 1; this version of mghdata reads format 4"):
         WorldModel.load(tmp_path / "copy.safetensors")
     with pytest.raises(BadInputError, match="no world-model checkpoint"):
         WorldModel.load(tmp_path / "nothing")
@@ -254,7 +303,7 @@ def test_a_previous_action_model_uses_it_saves_it_and_rolls_out_with_its_own_act
     torch.manual_seed(0)
     G = Generator(arch)
     with torch.no_grad():  # the homography starts as the identity whatever the inputs: make it depend on them
-        G.homography_head[-1].weight.normal_(0, 0.05)
+        G.camera_head[-1].weight.normal_(0, 0.05)
     model = WorldModel(G, Normaliser(np.zeros(6, np.float32), np.ones(6, np.float32)))
     rng = np.random.default_rng(0)
     images, states = CUR[:4], rng.normal(size=(4, 6)).astype(np.float32)
@@ -277,6 +326,37 @@ def test_a_previous_action_model_uses_it_saves_it_and_rolls_out_with_its_own_act
     expected, _ = model.predict(out["image"][second], out["state"][second], -action[: second.sum()], seed=6,
                                 previous_actions=action[: second.sum()])
     assert second.any() and np.array_equal(out["next_image"][second], expected)
+
+
+def test_learning_rate_holds_then_falls_linearly_to_zero() -> None:
+    from mghdata.errors import BadArgumentError
+    from train.gan import learning_rate
+
+    cfg = GanConfig(dataset="-", output="-", lr=1e-3, decay_after=0.5)
+    assert learning_rate(cfg, 0.0) == learning_rate(cfg, 0.5) == 1e-3
+    assert learning_rate(cfg, 0.75) == pytest.approx(5e-4) and learning_rate(cfg, 1.0) == 0.0
+    assert learning_rate(GanConfig(dataset="-", output="-", lr=1e-3), 0.99) == 1e-3  # the default: constant
+    with pytest.raises(BadArgumentError, match="decay_after"):
+        GanConfig(dataset="-", output="-", decay_after=1.5)
+
+
+def test_online_updates_of_a_decayed_run_learn_at_the_full_rate(quad_dataset: Path, tmp_path: Path) -> None:
+    """A run whose learning rate fell to 0 still learns from the new data MGH gives it."""
+    import torch
+
+    from train.gan import OnlineGan
+
+    cfg = GanConfig(dataset=str(quad_dataset), output=str(tmp_path / "run"), model="gan", epochs=1, batch_size=16,
+                    width=8, eval_pairs=8, decay_after=0.0)
+    train(cfg, progress=False)
+    saved = torch.load(tmp_path / "run" / "checkpoints" / "trainer.pt", weights_only=True)
+    assert saved["opt_g"]["param_groups"][0]["lr"] < 0.1 * cfg.lr
+    model = WorldModel.load(tmp_path / "run")
+    online = OnlineGan(tmp_path / "run", model)
+    assert online.opt_g.param_groups[0]["lr"] == online.opt_d.param_groups[0]["lr"] == cfg.lr
+    before = [p.detach().clone() for p in model.generator.parameters()]
+    online.update(load_transitions(quad_dataset), np.arange(16))
+    assert any(not torch.equal(a, b) for a, b in zip(before, model.generator.parameters()))
 
 
 def test_resume_continues_the_run(quad_dataset: Path, tmp_path: Path) -> None:

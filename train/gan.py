@@ -54,6 +54,9 @@ class GanConfig:
     """Passes over the training transitions (the unit of --steps for this stage)."""
     batch_size: int = 64
     lr: float = 2e-4
+    decay_after: float = 1.0
+    """Fraction of the run after which the learning rate falls linearly to zero at its end (pix2pix
+    decays over the second half: 0.5); 1 keeps it constant."""
     recon_weight: float = 100.0
     """Weight of the regression term against the adversarial one (pix2pix uses 100)."""
     state_weight: float = 1.0
@@ -82,6 +85,8 @@ class GanConfig:
             raise BadArgumentError("--steps (epochs) must be at least 1 and the batch size at least 2")
         if not 0 < self.val_fraction < 1:
             raise BadArgumentError("--val-fraction must be between 0 and 1")
+        if not 0 <= self.decay_after <= 1:
+            raise BadArgumentError(f"decay_after must be between 0 and 1, got {self.decay_after}")
         if self.precision not in ("auto", "bf16", "fp32"):
             raise BadArgumentError(f"precision must be auto, bf16 or fp32, got {self.precision!r}")
 
@@ -97,6 +102,19 @@ def _autocast(precision: str, device: torch.device) -> torch.autocast:
         native = torch.cuda.is_bf16_supported() if device.type == "cuda" else torch.cpu._is_avx512_bf16_supported()
         precision = "bf16" if native else "fp32"
     return torch.autocast(device.type, dtype=torch.bfloat16, enabled=precision == "bf16")
+
+
+def learning_rate(cfg: GanConfig, progress: float) -> float:
+    """The learning rate at ``progress`` (0 to 1) through the run: ``cfg.lr``, then linearly to 0."""
+    if progress <= cfg.decay_after:
+        return cfg.lr
+    return cfg.lr * (1 - progress) / (1 - cfg.decay_after)
+
+
+def _set_lr(optimisers: tuple[torch.optim.Optimizer, ...], lr: float) -> None:
+    for optimiser in optimisers:
+        for group in optimiser.param_groups:
+            group["lr"] = lr
 
 
 def split_episodes(data: Transitions, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -203,6 +221,7 @@ def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progres
             order = rng.permutation(train_rows)
             for i in range(steps_per_epoch):
                 b = batches(order[i * cfg.batch_size:(i + 1) * cfg.batch_size])
+                _set_lr((opt_g, opt_d), learning_rate(cfg, step / (cfg.epochs * steps_per_epoch)))
                 losses = gan_update(cfg, G, D, opt_g, opt_d, b)
                 for k, v in losses.items():
                     sums[k] = sums.get(k, 0.0) + v
@@ -215,6 +234,7 @@ def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progres
             seconds = time.perf_counter() - started
             val = _validation(G, batches, val_rows)
             row = {"epoch": epoch + 1, "step": step, "samples_per_s": steps_per_epoch * cfg.batch_size / seconds,
+                   "lr": opt_g.param_groups[0]["lr"],
                    **{f"train_{k}": v / steps_per_epoch for k, v in sums.items()}, **val}
             metrics.write(json.dumps(row) + "\n")
             metrics.flush()
@@ -314,6 +334,7 @@ class OnlineGan:
             self.opt_d = torch.optim.Adam(self.D.parameters(), lr=self.cfg.lr, betas=(0.5, 0.999))
             self.opt_g.load_state_dict(state["opt_g"])
             self.opt_d.load_state_dict(state["opt_d"])
+            _set_lr((self.opt_g, self.opt_d), self.cfg.lr)  # a decayed run ends at 0; new data gets the full rate
         except (OSError, KeyError, TypeError, ValueError, RuntimeError, yaml.YAMLError) as exc:
             raise BadInputError(f"cannot resume its GAN training ({str(exc).splitlines()[0][:160]})", run) from None
 

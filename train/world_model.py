@@ -8,9 +8,10 @@ flow field that warps the current frame plus a residual for what the warp cannot
 show: the camera moving through a textured room makes the next frame mostly the
 current one, moved, and a warp keeps its edges sharp where synthesising pixels
 blurs them (on 2K samples, 4 epochs: homography error 0.64 against 0.84 for
-synthesised pixels). The warp is a homography for the camera's own motion plus
-a flow field for the parallax on top, and training regresses it on the logged
-pair's optical flow (``train/motion.py``). The state head predicts the change
+synthesised pixels). The warp is the camera's own motion, a homography (its
+rotation) and a translation whose parallax a per-pixel inverse depth read off the
+frame scales, as a pinhole camera sees it, plus a small free flow on top; training
+regresses it on the logged pair's optical flow (``train/motion.py``). The state head predicts the change
 of state. ``D(s_t, a_t, s_t+1)`` sees both frames, both states and the action,
 with spectral normalisation on every layer (the paper's Figure 1). About 1.2 M
 generator and 0.1 M discriminator parameters, and no convolution at full
@@ -36,8 +37,9 @@ from torch.nn.utils import spectral_norm
 from mghdata.errors import BadInputError
 from mghdata.target import TargetDetector, goal_reached
 
-FORMAT_VERSION = 3
-"""3: the first layers' condition weights apart from the frames' (2: one convolution of both; 1: no homography head)."""
+FORMAT_VERSION = 4
+"""4: the camera's translation scaled by a per-pixel inverse depth (3: a free parallax flow; 2: one first-layer
+convolution of frames and condition; 1: no homography head)."""
 
 
 @dataclass(frozen=True)
@@ -62,11 +64,21 @@ def _identity_grid(image: torch.Tensor) -> torch.Tensor:
     return F.affine_grid(theta, list(image.shape), align_corners=False)
 
 
-def _apply_homography(params: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
-    """Points of ``grid`` (B, H, W, 2) mapped by the homographies I + ``params`` (B, 8), in grid units."""
-    h = torch.cat([params, torch.zeros_like(params[:, :1])], 1).view(-1, 3, 3) + torch.eye(3, device=params.device)
+def _camera_motion(params: torch.Tensor, inverse_depth: torch.Tensor | None, grid: torch.Tensor) -> torch.Tensor:
+    """Points of ``grid`` (B, H, W, 2) moved by a camera: ``params`` (B, 11) are the homography
+    I + params[:, :8] and a translation t = params[:, 8:], scaled per point by ``inverse_depth``
+    (B, H, W; None: the homography alone).
+
+    A pinhole camera that rotates by R and moves by T maps the point at pixel p and inverse depth
+    rho to ``dehomogenise(K R K^-1 p + rho K T)``: the homography is the rotation's (and a far
+    plane's) part, rho t the translation's parallax, exact for finite motions.
+    """
+    h = torch.cat([params[:, :8], torch.zeros_like(params[:, :1])], 1).view(-1, 3, 3)
+    h = h + torch.eye(3, device=params.device)
     points = torch.cat([grid, torch.ones_like(grid[..., :1])], -1).flatten(1, 2)  # (B, HW, 3)
     mapped = points @ h.transpose(1, 2)
+    if inverse_depth is not None:
+        mapped = mapped + inverse_depth.flatten(1)[..., None] * params[:, None, 8:]
     depth = mapped[..., 2:].clamp(min=0.1)  # a homography folding the frame over is not a camera motion
     return (mapped[..., :2] / depth).view_as(grid)
 
@@ -123,19 +135,22 @@ class Generator(nn.Module):
         self.to_image = nn.ConvTranspose2d(2 * w, 3, 4, 2, 1)
         nn.init.zeros_(self.to_image.weight)  # start as "the frame does not change"
         nn.init.zeros_(self.to_image.bias)
-        # Motion: a flow field at half resolution warps the current frame; the residual above
-        # paints what the warp cannot (new content at the edges). Both start at zero.
-        self.to_flow = nn.Conv2d(2 * w, 2, 3, 1, 1)
-        nn.init.zeros_(self.to_flow.weight)
-        nn.init.zeros_(self.to_flow.bias)
+        # Motion, at half resolution: a free flow field on top of the camera's motion (below) and an
+        # inverse depth per pixel, which warp the current frame; the residual above paints what the
+        # warp cannot (new content at the edges). The flow and the residual start at zero. One
+        # convolution gives both maps: with one or two output channels it costs as much as with three.
+        self.to_flow_and_depth = nn.Conv2d(2 * w, 3, 3, 1, 1)
+        nn.init.zeros_(self.to_flow_and_depth.weight.data[:2])
+        nn.init.zeros_(self.to_flow_and_depth.bias.data[:2])
         cells = (arch.image_size // 16) ** 2  # the bottleneck is image_size / 16 on a side
         self.state_head = nn.Sequential(nn.Linear(4 * w * cells + c, 128), nn.ReLU(), nn.Linear(128, arch.state_dim))
-        # The camera's own motion moves the whole frame alike: a homography (8 numbers from the
-        # bottleneck and the condition) carries it, and the flow field above only the parallax
-        # on top. It starts as the identity.
-        self.homography_head = nn.Sequential(nn.Linear(4 * w * cells + c, 128), nn.ReLU(), nn.Linear(128, 8))
-        nn.init.zeros_(self.homography_head[-1].weight)
-        nn.init.zeros_(self.homography_head[-1].bias)
+        # The camera's own motion, from the bottleneck and the condition: a homography (its rotation)
+        # and a translation whose parallax the inverse depth scales (``_camera_motion``: 8K samples,
+        # 20 epochs, homography error 0.220 -> 0.201 against a free flow field for the parallax).
+        # It starts as "nothing moves".
+        self.camera_head = nn.Sequential(nn.Linear(4 * w * cells + c, 128), nn.ReLU(), nn.Linear(128, 11))
+        nn.init.zeros_(self.camera_head[-1].weight)
+        nn.init.zeros_(self.camera_head[-1].bias)
 
     def forward(self, image: torch.Tensor, state: torch.Tensor, action: torch.Tensor,
                 z: torch.Tensor | None = None, previous_action: torch.Tensor | None = None
@@ -170,14 +185,15 @@ class Generator(nn.Module):
         # The next frame is this frame, moved: warp it by the predicted flow, then correct it.
         features = torch.cat([x, e1], 1)
         summary = torch.cat([b.flatten(1), cond], 1)
-        parallax, residual = self.to_flow(features), self.to_image(features)
+        maps, residual = self.to_flow_and_depth(features), self.to_image(features)
         # The warp is geometry and the heads are small: both run in float32 whatever precision the
         # convolutions ran in, as sub-pixel motions need it (bfloat16 keeps 8 bits).
         with torch.autocast(image.device.type, enabled=False):
             summary = summary.float()
             identity = _identity_grid(image)
-            parallax = F.interpolate(parallax.float(), size=image.shape[-2:], mode="bilinear", align_corners=False)
-            grid = _apply_homography(self.homography_head(summary), identity) + parallax.permute(0, 2, 3, 1)
+            maps = F.interpolate(maps.float(), size=image.shape[-2:], mode="bilinear", align_corners=False)
+            free_flow, inverse_depth = maps[:, :2].permute(0, 2, 3, 1), F.softplus(maps[:, 2])
+            grid = _camera_motion(self.camera_head(summary), inverse_depth, identity) + free_flow
             flow = (grid - identity).permute(0, 3, 1, 2)
             warped = F.grid_sample(image, grid, mode="bilinear", padding_mode="border", align_corners=False)
             next_image = torch.clamp(warped + residual.float(), -1.0, 1.0)
