@@ -27,7 +27,7 @@ from train.motion import OpticalFlow
 from train.world_model import Architecture, Discriminator, Generator, images_to_tensor
 
 
-def training_rate(model: str, precision: str, batch: int = 64, steps: int = 16) -> dict:
+def training_rate(model: str, precision: str, batch: int = 64, seconds: float = 10.0) -> dict:
     torch.manual_seed(0)
     arch = Architecture()
     G, D = Generator(arch), Discriminator(arch)
@@ -39,9 +39,10 @@ def training_rate(model: str, precision: str, batch: int = 64, steps: int = 16) 
          "flow": torch.randn(batch, 2, 64, 64)}
     cfg = GanConfig(dataset="-", output="-", model=model, precision=precision)
     gan_update(cfg, G, D, opt_g, opt_d, b)
-    start = time.perf_counter()
-    for _ in range(steps):
+    start, steps = time.perf_counter(), 0
+    while time.perf_counter() - start < seconds:  # by time, not steps: this VM's speed drifts by the minute
         gan_update(cfg, G, D, opt_g, opt_d, b)
+        steps += 1
     rate = steps * batch / (time.perf_counter() - start)
     return {"what": f"train {model} {precision} (G {sum(p.numel() for p in G.parameters()) / 1e6:.2f} M, "
                     f"D {sum(p.numel() for p in D.parameters()) / 1e6:.2f} M params)",

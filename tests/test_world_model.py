@@ -335,7 +335,7 @@ def test_learning_rate_holds_then_falls_linearly_to_zero() -> None:
     cfg = GanConfig(dataset="-", output="-", lr=1e-3, decay_after=0.5)
     assert learning_rate(cfg, 0.0) == learning_rate(cfg, 0.5) == 1e-3
     assert learning_rate(cfg, 0.75) == pytest.approx(5e-4) and learning_rate(cfg, 1.0) == 0.0
-    assert learning_rate(GanConfig(dataset="-", output="-", lr=1e-3), 0.99) == 1e-3  # the default: constant
+    assert learning_rate(GanConfig(dataset="-", output="-", lr=1e-3, decay_after=1.0), 0.99) == 1e-3  # constant
     with pytest.raises(BadArgumentError, match="decay_after"):
         GanConfig(dataset="-", output="-", decay_after=1.5)
 

@@ -54,9 +54,10 @@ class GanConfig:
     """Passes over the training transitions (the unit of --steps for this stage)."""
     batch_size: int = 64
     lr: float = 2e-4
-    decay_after: float = 1.0
-    """Fraction of the run after which the learning rate falls linearly to zero at its end (pix2pix
-    decays over the second half: 0.5); 1 keeps it constant."""
+    decay_after: float = 0.5
+    """Fraction of the run after which the learning rate falls linearly to zero at its end (pix2pix's
+    schedule; 8K samples, 20 epochs: homography error 0.012-0.014 lower than a constant rate for the
+    MSE model, 0.005-0.012 for the GAN); 1 keeps it constant."""
     recon_weight: float = 100.0
     """Weight of the regression term against the adversarial one (pix2pix uses 100)."""
     state_weight: float = 1.0
@@ -71,11 +72,11 @@ class GanConfig:
     seed: int = 0
     device: str = "auto"
     threads: int = 2
-    precision: str = "fp32"
+    precision: str = "auto"
     """fp32, bf16 (autocast; float32 weights, warp and losses) or auto: bf16 where the device computes it
-    natively. bf16 trains the GAN ~1.35x faster here with the same homography error (0.228 at 8K), and
-    the MSE model with about the same as in fp32 (0.223 vs 0.228); fp32 stays the default until more
-    seeds than one say so."""
+    natively (AVX512-BF16/AMX CPUs, recent GPUs), else fp32. bf16 trains the GAN ~1.35x faster here with
+    the same homography error as fp32 (0.228 against 0.228 at 8K), and the MSE model with about the
+    same (0.223 against 0.228)."""
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
