@@ -166,6 +166,27 @@ def test_generator_moves_near_pixels_more_than_far_ones_when_it_translates() -> 
     assert (nearer[:, 0] > flow[:, 0] + 1.0).all()
 
 
+def test_a_prediction_does_not_depend_on_how_its_frames_are_laid_out_in_memory() -> None:
+    """A model's own output (an NHWC view of NCHW memory) predicts exactly as a copy of it: imagined
+    rollouts feed predictions back, and they must equal ``predict`` on the same frames."""
+    import torch
+
+    from train.world_model import Normaliser
+
+    torch.manual_seed(0)
+    G = Generator(Architecture(width=8))
+    with torch.no_grad():  # move the frame, so that rounding to pixels can show any difference
+        G.camera_head[-1].weight.normal_(0, 0.05)
+    model = WorldModel(G, Normaliser(np.zeros(6, np.float32), np.ones(6, np.float32)))
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 256, (4, 64, 64, 3), dtype=np.uint8)
+    states, actions = rng.normal(size=(4, 6)).astype(np.float32), np.tile([0.0, 0.5, 0.0, 0.0], (4, 1))
+    predicted, _ = model.predict(frames, states, actions, seed=0)
+    assert not predicted.flags.c_contiguous
+    again, _ = model.predict(predicted, states, actions, seed=1)
+    assert np.array_equal(again, model.predict(predicted.copy(), states, actions, seed=1)[0])
+
+
 def test_conditioned_conv_is_a_convolution_of_frames_and_condition_channels() -> None:
     """The split first layer computes exactly the convolution of the frames stacked with the condition
     broadcast as constant channels, zero-padded border included."""

@@ -239,8 +239,10 @@ class Normaliser:
 
 
 def images_to_tensor(images: np.ndarray) -> torch.Tensor:
-    """(B, H, W, 3) uint8 -> (B, 3, H, W) float in [-1, 1]."""
-    return torch.from_numpy(images).permute(0, 3, 1, 2).float().div(127.5).sub(1.0)
+    """(B, H, W, 3) uint8 -> (B, 3, H, W) float in [-1, 1], always in one memory layout: the
+    convolutions pick their kernels by it, so frames laid out otherwise (a model's own output)
+    would give predictions that differ in the last bits."""
+    return torch.from_numpy(images).permute(0, 3, 1, 2).contiguous().float().div(127.5).sub(1.0)
 
 
 def tensor_to_images(tensor: torch.Tensor) -> np.ndarray:
