@@ -139,8 +139,8 @@ def test_camera_motion_is_a_pinhole_cameras_reprojection() -> None:
     params = np.concatenate([(H / H[2, 2] - np.eye(3)).ravel()[:8], t / H[2, 2]])[None]
     got = _camera_motion(torch.tensor(params), torch.tensor(1 / depth), torch.tensor(grid))
     assert np.allclose(got.numpy(), expected, atol=1e-9)
-    # Without the depth the translation is a far plane's: the homography alone.
-    far = _camera_motion(torch.tensor(params[:, :8]), None, torch.tensor(grid)).numpy()
+    # At infinite depth the translation shows no parallax: the homography alone.
+    far = _camera_motion(torch.tensor(params), torch.zeros(1, 6, 7, dtype=torch.float64), torch.tensor(grid)).numpy()
     rotated = (np.concatenate([grid, np.ones((1, 6, 7, 1))], -1)) @ (H / H[2, 2]).T
     assert np.allclose(far, rotated[..., :2] / rotated[..., 2:], atol=1e-9)
 

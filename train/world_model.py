@@ -64,10 +64,9 @@ def _identity_grid(image: torch.Tensor) -> torch.Tensor:
     return F.affine_grid(theta, list(image.shape), align_corners=False)
 
 
-def _camera_motion(params: torch.Tensor, inverse_depth: torch.Tensor | None, grid: torch.Tensor) -> torch.Tensor:
+def _camera_motion(params: torch.Tensor, inverse_depth: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
     """Points of ``grid`` (B, H, W, 2) moved by a camera: ``params`` (B, 11) are the homography
-    I + params[:, :8] and a translation t = params[:, 8:], scaled per point by ``inverse_depth``
-    (B, H, W; None: the homography alone).
+    I + params[:, :8] and a translation t = params[:, 8:], scaled per point by ``inverse_depth`` (B, H, W).
 
     A pinhole camera that rotates by R and moves by T maps the point at pixel p and inverse depth
     rho to ``dehomogenise(K R K^-1 p + rho K T)``: the homography is the rotation's (and a far
@@ -76,9 +75,7 @@ def _camera_motion(params: torch.Tensor, inverse_depth: torch.Tensor | None, gri
     h = torch.cat([params[:, :8], torch.zeros_like(params[:, :1])], 1).view(-1, 3, 3)
     h = h + torch.eye(3, device=params.device)
     points = torch.cat([grid, torch.ones_like(grid[..., :1])], -1).flatten(1, 2)  # (B, HW, 3)
-    mapped = points @ h.transpose(1, 2)
-    if inverse_depth is not None:
-        mapped = mapped + inverse_depth.flatten(1)[..., None] * params[:, None, 8:]
+    mapped = points @ h.transpose(1, 2) + inverse_depth.flatten(1)[..., None] * params[:, None, 8:]
     depth = mapped[..., 2:].clamp(min=0.1)  # a homography folding the frame over is not a camera motion
     return (mapped[..., :2] / depth).view_as(grid)
 
@@ -146,7 +143,7 @@ class Generator(nn.Module):
         self.state_head = nn.Sequential(nn.Linear(4 * w * cells + c, 128), nn.ReLU(), nn.Linear(128, arch.state_dim))
         # The camera's own motion, from the bottleneck and the condition: a homography (its rotation)
         # and a translation whose parallax the inverse depth scales (``_camera_motion``: 8K samples,
-        # 20 epochs, homography error 0.220 -> 0.201 against a free flow field for the parallax).
+        # 20 epochs, MSE model: homography error 0.223 -> 0.210 against a free flow field for the parallax).
         # It starts as "nothing moves".
         self.camera_head = nn.Sequential(nn.Linear(4 * w * cells + c, 128), nn.ReLU(), nn.Linear(128, 11))
         nn.init.zeros_(self.camera_head[-1].weight)
