@@ -94,12 +94,18 @@ def test_optical_flow_targets_show_the_logged_motion() -> None:
     assert np.allclose(np.median(shifted[:, :, 8:-8, 8:-8], axis=(2, 3)), [-2, 0], atol=0.25)
 
 
-def test_generator_starts_as_no_motion_and_its_homography_moves_the_frame() -> None:
+def _untrained_generator():
+    """A fresh 32x32 generator in eval mode with two random frames and zero states and actions."""
     import torch
 
     G = Generator(Architecture(image_size=32, width=8)).eval()
-    image = torch.rand(2, 3, 32, 32) * 2 - 1
-    state, action = torch.zeros(2, 6), torch.zeros(2, 4)
+    return G, torch.rand(2, 3, 32, 32) * 2 - 1, torch.zeros(2, 6), torch.zeros(2, 4)
+
+
+def test_generator_starts_as_no_motion_and_its_homography_moves_the_frame() -> None:
+    import torch
+
+    G, image, state, action = _untrained_generator()
     with torch.no_grad():
         next_image, _, flow = G.predict_with_flow(image, state, action)
         assert torch.allclose(next_image, image, atol=1e-5) and flow.abs().max() < 1e-6
@@ -149,9 +155,7 @@ def test_generator_moves_near_pixels_more_than_far_ones_when_it_translates() -> 
     """The translation's parallax scales with the inverse depth the generator reads off the frame."""
     import torch
 
-    G = Generator(Architecture(image_size=32, width=8)).eval()
-    image = torch.rand(2, 3, 32, 32) * 2 - 1
-    state, action = torch.zeros(2, 6), torch.zeros(2, 4)
+    G, image, state, action = _untrained_generator()
     with torch.no_grad():
         _, _, flow = G.predict_with_flow(image, state, action)
         assert flow.abs().max() < 1e-6  # no translation yet: nothing moves whatever the depth
