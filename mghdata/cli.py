@@ -582,7 +582,8 @@ def train_gan(
     device: Annotated[str | None, typer.Option(help="auto, cpu or cuda [default: auto].")] = None,
     previous_action: Annotated[bool | None, typer.Option(
         "--previous-action/--no-previous-action",
-        help="Condition on the action before a_t too (command latency) [default: no].")] = None,
+        help="Condition on the action before a_t too (command latency); --no-previous-action "
+             "gives the paper's inputs [default: yes].")] = None,
     overwrite: Overwrite = False,
     resume: Annotated[bool, typer.Option("--resume", help="Continue the run in OUTPUT from its checkpoint.")] = False,
 ) -> None:

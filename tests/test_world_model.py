@@ -170,6 +170,27 @@ def test_generator_moves_near_pixels_more_than_far_ones_when_it_translates() -> 
     assert (nearer[:, 0] > flow[:, 0] + 1.0).all()
 
 
+def test_only_the_depth_of_the_camera_motion_comes_from_the_frame() -> None:
+    """The camera's rotation is read off the state and action alone: any frame under the same condition
+    moves the same way until the translation (whose parallax needs the depth) comes in."""
+    import torch
+
+    G, image, state, action = _untrained_generator()
+    other = torch.flip(image, dims=[0])  # the same conditions, other frames
+    assert not torch.equal(image, other)
+    with torch.no_grad():
+        G.camera_head[-1].weight.normal_(0, 0.05)
+        G.camera_head[-1].weight[8:] = 0.0  # rotation only: no translation
+        G.camera_head[-1].bias[8:] = 0.0
+        _, _, flow = G.predict_with_flow(image, state, action)
+        _, _, other_flow = G.predict_with_flow(other, state, action)
+        assert flow.abs().mean() > 0.1 and torch.allclose(flow, other_flow, atol=1e-5)
+        G.camera_head[-1].bias[8] = 0.1  # a sideways translation: now the depth of each frame counts
+        _, _, flow = G.predict_with_flow(image, state, action)
+        _, _, other_flow = G.predict_with_flow(other, state, action)
+    assert (flow - other_flow).abs().mean() > 1e-3
+
+
 def test_a_prediction_does_not_depend_on_how_its_frames_are_laid_out_in_memory() -> None:
     """A model's own output (an NHWC view of NCHW memory) predicts exactly as a copy of it: imagined
     rollouts feed predictions back, and they must equal ``predict`` on the same frames."""
@@ -251,11 +272,12 @@ def test_predictions_have_the_right_shape_and_use_the_action(gan_run: Path, quad
     model = WorldModel.load(gan_run)
     data = load_transitions(quad_dataset)
     b = data.batch(np.arange(len(data)))
-    images, states = model.predict(b["image"], b["state"], b["action"], seed=0)
+    images, states = model.predict(b["image"], b["state"], b["action"], seed=0, previous_actions=b["previous_action"])
     assert images.shape == b["image"].shape and images.dtype == np.uint8
     assert states.shape == b["state"].shape and np.isfinite(states).all()
-    # The motion follows the stick: with the action zeroed the next frames and states are worse.
-    zeroed_images, zeroed = model.predict(b["image"], b["state"], np.zeros_like(b["action"]), seed=0)
+    # The motion follows the stick: with the actions zeroed the next frames and states are worse.
+    zeroed_images, zeroed = model.predict(b["image"], b["state"], np.zeros_like(b["action"]), seed=0,
+                                          previous_actions=np.zeros_like(b["previous_action"]))
     frame_error = np.mean((images.astype(float) - b["next_image"]) ** 2)
     assert frame_error < 0.8 * np.mean((zeroed_images.astype(float) - b["next_image"]) ** 2)
     assert np.sqrt(np.mean((states - b["next_state"]) ** 2)) < np.sqrt(np.mean((zeroed - b["next_state"]) ** 2))
@@ -269,8 +291,8 @@ def test_checkpoint_round_trip_and_damage(gan_run: Path, quad_dataset: Path, tmp
     again = WorldModel.load(tmp_path / "copy.safetensors")
     for m in (model, again):
         m.generator.eval()
-    first = model.predict(b["image"], b["state"], b["action"], seed=3)
-    second = again.predict(b["image"], b["state"], b["action"], seed=3)
+    first = model.predict(b["image"], b["state"], b["action"], seed=3, previous_actions=b["previous_action"])
+    second = again.predict(b["image"], b["state"], b["action"], seed=3, previous_actions=b["previous_action"])
     assert np.array_equal(first[0], second[0]) and np.array_equal(first[1], second[1])
     broken = tmp_path / "broken.safetensors"
     broken.write_bytes((tmp_path / "copy.safetensors").read_bytes()[:5000])
@@ -284,7 +306,7 @@ def test_checkpoint_round_trip_and_damage(gan_run: Path, quad_dataset: Path, tmp
         WorldModel.load(tmp_path / "copy.safetensors")
     sidecar["architecture"]["width"], sidecar["format_version"] = 16, 1
     (tmp_path / "copy.json").write_text(json.dumps(sidecar))
-    with pytest.raises(BadInputError, match="format 1; this version of mghdata reads format 4"):
+    with pytest.raises(BadInputError, match="format 1; this version of mghdata reads format 5"):
         WorldModel.load(tmp_path / "copy.safetensors")
     with pytest.raises(BadInputError, match="no world-model checkpoint"):
         WorldModel.load(tmp_path / "nothing")
@@ -298,7 +320,8 @@ def test_imagined_rollouts_are_batched_and_labelled(gan_run: Path, quad_dataset:
     def policy(images: np.ndarray, states: np.ndarray, goals: np.ndarray) -> np.ndarray:
         return np.tile([0.0, 0.5, 0.0, 0.0], (len(images), 1))
 
-    out = model.imagine(b["image"], b["state"], b["desired_goal"], policy, horizon=3)
+    out = model.imagine(b["image"], b["state"], b["desired_goal"], policy, horizon=3,
+                        previous_actions=b["previous_action"])
     assert len(out["image"]) <= 18 and set(out["step"]) <= {0, 1, 2}
     assert out["next_image"].shape[1:] == b["image"].shape[1:]
     assert out["achieved_goal"].shape[1] == 4 and set(np.unique(out["reward"])) <= {0.0, 1.0}

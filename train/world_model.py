@@ -10,10 +10,12 @@ current one, moved, and a warp keeps its edges sharp where synthesising pixels
 blurs them (on 2K samples, 4 epochs: homography error 0.64 against 0.84 for
 synthesised pixels). The warp is the camera's own motion, a homography (its
 rotation) and a translation whose parallax a per-pixel inverse depth read off the
-frame scales, as a pinhole camera sees it, plus a small free flow on top; training
+frame scales, as a pinhole camera sees it, plus a small free flow on top. The motion
+itself comes from the condition alone (the airframe's state and commands decide it);
+only the depth needs the frame. Training
 regresses it on the logged pair's optical flow (``train/motion.py``). The state head predicts the change
 of state. ``D(s_t, a_t, s_t+1)`` sees both frames, both states and the action,
-with spectral normalisation on every layer (the paper's Figure 1). About 1.2 M
+with spectral normalisation on every layer (the paper's Figure 1). About 1.05 M
 generator and 0.1 M discriminator parameters, and no convolution at full
 resolution: ~140 GAN training samples/s on two CPU cores (~170-200 with
 ``precision: bf16``, see ``train/gan.py``).
@@ -37,9 +39,9 @@ from torch.nn.utils import spectral_norm
 from mghdata.errors import BadInputError
 from mghdata.target import TargetDetector, goal_reached
 
-FORMAT_VERSION = 4
-"""4: the camera's translation scaled by a per-pixel inverse depth (3: a free parallax flow; 2: one first-layer
-convolution of frames and condition; 1: no homography head)."""
+FORMAT_VERSION = 5
+"""5: the camera's motion read off the condition alone (4: off the bottleneck too; 3: a free parallax flow instead
+of the inverse depth; 2: one first-layer convolution of frames and condition; 1: no homography head)."""
 
 
 @dataclass(frozen=True)
@@ -53,7 +55,8 @@ class Architecture:
     """Channels of the generator's first encoder level; later levels double it, up to 4x."""
     previous_action: bool = False
     """Also condition on the action before a_t: with the airframe's command latency, part of the
-    motion from t to t+1 is the previous command's (``train gan --previous-action``)."""
+    motion from t to t+1 is the previous command's (``train gan`` turns it on unless given
+    ``--no-previous-action``; off here, a bare generator has the paper's inputs)."""
     disc_width: int = 16
     """The same for the discriminator: it runs on three batches a step, so it is kept lean."""
 
@@ -141,11 +144,15 @@ class Generator(nn.Module):
         nn.init.zeros_(self.to_flow_and_depth.bias.data[:2])
         cells = (arch.image_size // 16) ** 2  # the bottleneck is image_size / 16 on a side
         self.state_head = nn.Sequential(nn.Linear(4 * w * cells + c, 128), nn.ReLU(), nn.Linear(128, arch.state_dim))
-        # The camera's own motion, from the bottleneck and the condition: a homography (its rotation)
-        # and a translation whose parallax the inverse depth scales (``_camera_motion``: 8K samples,
-        # 20 epochs, MSE model: homography error 0.223 -> 0.210 against a free flow field for the parallax).
-        # It starts as "nothing moves".
-        self.camera_head = nn.Sequential(nn.Linear(4 * w * cells + c, 128), nn.ReLU(), nn.Linear(128, 11))
+        # The camera's own motion: a homography (its rotation) and a translation whose parallax the
+        # inverse depth scales (``_camera_motion``; 8K samples, 20 epochs, MSE model: homography error
+        # 0.223 -> 0.210 against a free flow field for the parallax). It is read off the condition
+        # alone: the airframe's motion over a step follows from its velocity, acceleration (hence
+        # tilt) and commands, and only the depth needs the frame. Given the frame's features as well
+        # the head fits the training pairs' motions instead (same data: 0.195 -> 0.187, and 0.159
+        # with the previous action). It starts as "nothing moves".
+        self.camera_head = nn.Sequential(nn.Linear(c, 128), nn.ReLU(), nn.Linear(128, 128), nn.ReLU(),
+                                         nn.Linear(128, 11))
         nn.init.zeros_(self.camera_head[-1].weight)
         nn.init.zeros_(self.camera_head[-1].bias)
 
@@ -190,7 +197,7 @@ class Generator(nn.Module):
             identity = _identity_grid(image)
             maps = F.interpolate(maps.float(), size=image.shape[-2:], mode="bilinear", align_corners=False)
             free_flow, inverse_depth = maps[:, :2].permute(0, 2, 3, 1), F.softplus(maps[:, 2])
-            grid = _camera_motion(self.camera_head(summary), inverse_depth, identity) + free_flow
+            grid = _camera_motion(self.camera_head(cond.float()), inverse_depth, identity) + free_flow
             flow = (grid - identity).permute(0, 3, 1, 2)
             warped = F.grid_sample(image, grid, mode="bilinear", padding_mode="border", align_corners=False)
             next_image = torch.clamp(warped + residual.float(), -1.0, 1.0)
