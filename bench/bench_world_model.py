@@ -29,7 +29,8 @@ from train.world_model import Architecture, Discriminator, Generator, images_to_
 
 def training_rate(model: str, precision: str, batch: int = 64, seconds: float = 10.0) -> dict:
     torch.manual_seed(0)
-    arch = Architecture()
+    cfg = GanConfig(dataset="-", output="-", model=model, precision=precision)
+    arch = Architecture(previous_action=cfg.previous_action)  # as `train gan` builds it
     G, D = Generator(arch), Discriminator(arch)
     opt_g, opt_d = torch.optim.Adam(G.parameters(), 2e-4), torch.optim.Adam(D.parameters(), 2e-4)
     frames = np.random.default_rng(0).integers(0, 256, (2, batch, 64, 64, 3), dtype=np.uint8)
@@ -37,7 +38,6 @@ def training_rate(model: str, precision: str, batch: int = 64, seconds: float = 
          "state": torch.randn(batch, 6), "next_state": torch.randn(batch, 6), "action": torch.rand(batch, 4),
          "previous_action": torch.rand(batch, 4),
          "flow": torch.randn(batch, 2, 64, 64)}
-    cfg = GanConfig(dataset="-", output="-", model=model, precision=precision)
     gan_update(cfg, G, D, opt_g, opt_d, b)
     start, steps = time.perf_counter(), 0
     while time.perf_counter() - start < seconds:  # by time, not steps: this VM's speed drifts by the minute
