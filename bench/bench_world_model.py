@@ -24,13 +24,13 @@ from eval.homography import HomographyScorer
 from mghdata.sim.room import CameraSpec, RoomRenderer, rotation_from_rpy
 from train.gan import GanConfig, gan_update
 from train.motion import OpticalFlow
-from train.world_model import Architecture, Discriminator, Generator, images_to_tensor
+from train.world_model import Discriminator, Generator, images_to_tensor
 
 
 def training_rate(model: str, precision: str, batch: int = 64, seconds: float = 10.0) -> dict:
     torch.manual_seed(0)
     cfg = GanConfig(dataset="-", output="-", model=model, precision=precision)
-    arch = Architecture(previous_action=cfg.previous_action)  # as `train gan` builds it
+    arch = cfg.architecture()  # as `train gan` builds it
     G, D = Generator(arch), Discriminator(arch)
     opt_g, opt_d = torch.optim.Adam(G.parameters(), 2e-4), torch.optim.Adam(D.parameters(), 2e-4)
     frames = np.random.default_rng(0).integers(0, 256, (2, batch, 64, 64, 3), dtype=np.uint8)

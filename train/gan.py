@@ -82,6 +82,11 @@ class GanConfig:
     same (0.223 against 0.228)."""
     extra: dict = field(default_factory=dict)
 
+    def architecture(self, image_size: int = 64, action_dim: int = 4) -> Architecture:
+        """The networks this configuration trains, for frames and actions of these sizes."""
+        return Architecture(image_size=image_size, action_dim=action_dim, width=self.width,
+                            previous_action=self.previous_action)
+
     def __post_init__(self) -> None:
         if self.model not in ("gan", "mse"):
             raise BadArgumentError(f"--model must be gan or mse, got {self.model!r}")
@@ -186,8 +191,7 @@ def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progres
     if size % 16 or data.images.shape[2] != size:
         raise BadInputError(f"has {data.images.shape[1]}x{data.images.shape[2]} images; the world model needs "
                             "square frames a multiple of 16 on a side (convert with --image-size 64)", cfg.dataset)
-    arch = Architecture(image_size=size, action_dim=data.actions.shape[1], width=cfg.width,
-                        previous_action=cfg.previous_action)
+    arch = cfg.architecture(image_size=size, action_dim=data.actions.shape[1])
     normaliser = Normaliser.fit(data.states[data.index[train_rows]])
     G, D = Generator(arch).to(device), Discriminator(arch).to(device)
     opt_g = torch.optim.Adam(G.parameters(), lr=cfg.lr, betas=(0.5, 0.999))

@@ -17,8 +17,8 @@ regresses it on the logged pair's optical flow (``train/motion.py``). The state 
 of state. ``D(s_t, a_t, s_t+1)`` sees both frames, both states and the action,
 with spectral normalisation on every layer (the paper's Figure 1). About 1.05 M
 generator and 0.1 M discriminator parameters, and no convolution at full
-resolution: ~140 GAN training samples/s on two CPU cores (~170-200 with
-``precision: bf16``, see ``train/gan.py``).
+resolution: ~190 GAN training samples/s on two CPU cores in float32, ~280 in
+bfloat16 (the default where the CPU has it, see ``train/gan.py``).
 
 A :class:`WorldModel` bundles the generator with its normaliser statistics and
 labels what it predicts with the same detector and success rule as the logs.
