@@ -69,3 +69,23 @@ def test_ddpg_her_reaches_goals_far_more_often_than_random_and_than_ddpg_alone()
     assert learned >= 0.8 and learned > random_rate + 0.6, (learned, random_rate)
     # Sparse reward, 150 episodes: without hindsight goals DDPG barely ever sees a reward.
     assert learned > success_rate(lambda s, g: plain.act(s, g)) + 0.5
+
+
+def test_q_filter_clones_only_demonstrations_the_critic_rates_better() -> None:
+    """The critic learns that the demonstrated action scores 0 and another scores 1: the Q-filtered actor
+    follows the critic, the unfiltered one (pre-training's ``q_filter=False``) clones the demonstration."""
+    rng = np.random.default_rng(0)
+    demo_action, good_action = np.array([0.6, -0.6]), np.array([-0.6, 0.6])
+    n = 256
+    obs, goal = rng.uniform(-1, 1, (n, 2)), rng.uniform(-1, 1, (n, 2))
+    demo = (np.arange(n) % 2).astype(np.float32)
+    batch = {"obs": obs, "goal": goal, "next_obs": obs, "done": np.ones(n),
+             "action": np.where(demo[:, None] > 0, demo_action, good_action), "reward": 1.0 - demo, "demo": demo}
+    final = {}
+    for q_filter in (True, False):
+        agent = DDPG(2, 2, 2, DDPGConfig(hidden=(64, 64), action_l2=0.0, bc_weight=5.0), seed=0)
+        for _ in range(400):
+            agent.update(batch, q_filter=q_filter)
+        final[q_filter] = agent.act(obs, goal).mean(0)
+    for q_filter, towards, away in ((True, good_action, demo_action), (False, demo_action, good_action)):
+        assert np.linalg.norm(final[q_filter] - towards) < np.linalg.norm(final[q_filter] - away), (q_filter, final)

@@ -78,8 +78,11 @@ class DDPG:
         a = a.astype(np.float32)
         return a[0] if single else a
 
-    def update(self, batch: dict[str, np.ndarray]) -> dict[str, float]:
-        """One critic and one actor step on ``batch`` (obs, goal, action, reward, next_obs, done), then soft targets."""
+    def update(self, batch: dict[str, np.ndarray], q_filter: bool = True) -> dict[str, float]:
+        """One critic and one actor step on ``batch`` (obs, goal, action, reward, next_obs, done), then soft targets.
+
+        ``q_filter=False`` clones every demonstrated action: while the critic is still untrained its verdict
+        on which action is better is noise."""
         t = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in batch.items()}
         with torch.no_grad():
             next_q = self.q(t["next_obs"], t["goal"], self.policy(t["next_obs"], t["goal"], target=True), target=True)
@@ -94,7 +97,7 @@ class DDPG:
         if self.cfg.bc_weight and "demo" in t:
             # Clone a demonstrated action only where the critic rates it above the actor's own.
             with torch.no_grad():
-                better = t["demo"] * (self.q(t["obs"], t["goal"], t["action"]) > q_pi).float()
+                better = t["demo"] * ((self.q(t["obs"], t["goal"], t["action"]) > q_pi).float() if q_filter else 1.0)
             bc = (better * (pre - t["action"]).pow(2).sum(-1)).sum() / better.sum().clamp(min=1.0)
             actor_loss = actor_loss + self.cfg.bc_weight * bc
         self.actor_opt.zero_grad()

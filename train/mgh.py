@@ -13,7 +13,9 @@ mgh        yes  yes
 
 Algorithm 2 as run here: the replay buffer starts with the expert dataset
 (line 5); the world model is a pre-trained ``train gan`` run (line 6) and the
-frame encoder, then the actor-critic, are fitted on the dataset (line 7). Each
+frame encoder, then the actor-critic, are fitted on the dataset (line 7; the
+actor clones every expert action then, and only the critic's preferred ones
+after the first flight, see ``pretrain_q_filter``). Each
 episode the policy flies one real episode in the QuadRoom simulator with
 exploration noise, within a budget of real samples (lines 9-13); the world
 model adds imagined rollouts of ``horizon`` steps from real frames under the
@@ -81,6 +83,10 @@ class MghConfig(DDPGConfig):
     updates_per_episode: int = 40
     pretrain_updates: int = 1000
     """Actor-critic updates on the dataset before the first flight (Algorithm 2 line 7)."""
+    pretrain_q_filter: bool = False
+    """Q-filter the behaviour cloning while pre-training too. By default pre-training clones every expert
+    action: the critic is still untrained then, and its verdicts left the pre-trained policy at 0-20 %
+    success on held-out seeds (3 seeds, 8K expert samples) where plain cloning gives 96-100 %."""
     encoder_epochs: int = 8
     encoder_features: int = 64
     model_rollouts: int = 32
@@ -252,15 +258,41 @@ def train(cfg: MghConfig, overwrite: bool = False, progress: bool = True) -> Pat
         crashed = data.frame_dones[rows[-2]] and not data.frame_rewards[rows[-2]]  # ended, not at the target
         buffer.add_episode(features[rows], data.achieved_goals[rows], _desired(data.desired_goals[rows[0]]),
                            data.actions[rows[:-1], :ACTION_DIM], terminal=_last(len(rows) - 1, crashed), demo=True)
-    update_time = 0.0
-    started = time.time()
-    for _ in range(cfg.pretrain_updates):
-        agent.update(buffer.sample(cfg.batch_size, rng, cfg.her, reward))
-    update_time += time.time() - started
-    updates = cfg.pretrain_updates
+    update_time, updates = 0.0, 0
+
+    def learn(count: int, row: dict, q_filter: bool = True) -> None:
+        """``count`` critic and actor updates on batches of the buffer (lines 23-33)."""
+        nonlocal update_time, updates
+        t0 = time.time()
+        for _ in range(count):
+            row.update(agent.update(buffer.sample(cfg.batch_size, rng, cfg.her, reward), q_filter))
+        update_time += time.time() - t0
+        updates += count
+
+    def imagine() -> dict:
+        """Imagined rollouts from real frames under the explored policy (lines 14-15), then the GAN's
+        adversarial steps on the real data (18-22)."""
+        nonlocal gan_steps
+        starts = data.index[rng.integers(0, len(data), cfg.model_rollouts)]
+
+        def explore(images, states, goals):
+            return _with_yaw(agent.act(policy.observe(images, states), goals, rng), model.arch.action_dim)
+
+        imagined = model.imagine(data.images[starts], data.states[starts], np.tile(DESIRED_GOAL, (len(starts), 1)),
+                                 explore, cfg.horizon, seed=int(rng.integers(2**31)),
+                                 previous_actions=data.previous_actions(starts))
+        out = {"generated": add_imagined(buffer, policy, imagined)}
+        for _ in range(cfg.gan_updates if online_gan else 0):
+            out.update({f"gan_{k}": v for k, v in online_gan.update(
+                data, rng.integers(0, len(data), cfg.gan_batch)).items() if k in ("d", "g")})
+            gan_steps += 1
+        return out
+
+    gan_steps = 0
+    learn(cfg.pretrain_updates, {}, cfg.pretrain_q_filter)
 
     env = QuadRoomEnv(image_size=encoder.image_size, max_steps=cfg.max_steps)
-    real, episode, next_eval, gan_steps, interrupted = 0, 0, 0, 0, False
+    real, episode, next_eval, interrupted = 0, 0, 0, False
     total = cfg.offline_rounds if cfg.offline else cfg.real_samples
 
     kept, kept_at = run.path / "checkpoints" / "policy.safetensors", None
@@ -301,28 +333,11 @@ def train(cfg: MghConfig, overwrite: bool = False, progress: bool = True) -> Pat
                 else:
                     advance(1)
                 if model is not None:
-                    starts = data.index[rng.integers(0, len(data), cfg.model_rollouts)]
-
-                    def explore(images, states, goals):
-                        return _with_yaw(agent.act(policy.observe(images, states), goals, rng), model.arch.action_dim)
-
-                    imagined = model.imagine(data.images[starts], data.states[starts],
-                                             np.tile(DESIRED_GOAL, (len(starts), 1)), explore, cfg.horizon,
-                                             seed=int(rng.integers(2**31)),
-                                             previous_actions=data.previous_actions(starts))
-                    row["generated"] = add_imagined(buffer, policy, imagined)
-                    for _ in range(cfg.gan_updates if online_gan else 0):
-                        row.update({f"gan_{k}": v for k, v in online_gan.update(
-                            data, rng.integers(0, len(data), cfg.gan_batch)).items() if k in ("d", "g")})
-                        gan_steps += 1
-                t0 = time.time()
-                for _ in range(cfg.updates_per_episode):
-                    losses = agent.update(buffer.sample(cfg.batch_size, rng, cfg.her, reward))
-                update_time += time.time() - t0
-                updates += cfg.updates_per_episode
+                    row.update(imagine())
+                learn(cfg.updates_per_episode, row)
                 episode += 1
                 run.log({**row, "real_samples": real, "buffer": len(buffer), "buffer_generated": buffer.generated,
-                         **(losses if cfg.updates_per_episode else {}), "time_s": round(time.time() - run.started, 2)})
+                         "time_s": round(time.time() - run.started, 2)})
                 if (episode if cfg.offline else real) >= next_eval:
                     evaluate()
                     next_eval += cfg.eval_every
