@@ -103,6 +103,8 @@ class MghConfig(DDPGConfig):
     keep_best: bool = True
     """The run's policy is its best evaluation (the latest of equals), as Stable-Baselines3's EvalCallback
     keeps a best model: the curves oscillate, and the last checkpoint may be a trough. False keeps the last."""
+    q_filter: bool = True
+    """Q-filter the behaviour cloning after pre-training (False: clone every expert action throughout)."""
     bc_weight: float = 2.0
     """Q-filtered behaviour cloning of the expert rows (Nair et al. 2018): keeps the pre-trained actor near
     the demonstrations where the critic cannot yet tell better; 0 is the paper's plain DDPG."""
@@ -334,7 +336,7 @@ def train(cfg: MghConfig, overwrite: bool = False, progress: bool = True) -> Pat
                     advance(1)
                 if model is not None:
                     row.update(imagine())
-                learn(cfg.updates_per_episode, row)
+                learn(cfg.updates_per_episode, row, cfg.q_filter)
                 episode += 1
                 run.log({**row, "real_samples": real, "buffer": len(buffer), "buffer_generated": buffer.generated,
                          "time_s": round(time.time() - run.started, 2)})
