@@ -262,7 +262,7 @@ def train(cfg: MghConfig, overwrite: bool = False, progress: bool = True) -> Pat
                            data.actions[rows[:-1], :ACTION_DIM], terminal=_last(len(rows) - 1, crashed), demo=True)
     update_time, updates = 0.0, 0
 
-    def learn(count: int, row: dict, q_filter: bool = True) -> None:
+    def learn(count: int, row: dict, q_filter: bool) -> None:
         """``count`` critic and actor updates on batches of the buffer (lines 23-33)."""
         nonlocal update_time, updates
         t0 = time.time()
