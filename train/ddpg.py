@@ -95,7 +95,7 @@ class DDPG:
         q_pi = self.q(t["obs"], t["goal"], pre)
         actor_loss = -q_pi.mean() + self.cfg.action_l2 * pre.pow(2).mean()
         if self.cfg.bc_weight and "demo" in t:
-            # Clone a demonstrated action only where the critic rates it above the actor's own.
+            # Clone a demonstrated action (with the Q-filter: only where the critic rates it above the actor's own).
             with torch.no_grad():
                 better = t["demo"] * ((self.q(t["obs"], t["goal"], t["action"]) > q_pi).float() if q_filter else 1.0)
             bc = (better * (pre - t["action"]).pow(2).sum(-1)).sum() / better.sum().clamp(min=1.0)
