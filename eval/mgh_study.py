@@ -2,7 +2,8 @@
 
 RQ1: MGH trained with 2K, 5K, 8K and 10K expert samples (each with a world
 model fitted on the same subset). RQ2: DDPG, DDPG-HER, DDPG-GAN and MGH on the
-10K set. Every run flies the same budget of real samples and is evaluated on
+largest set (10K, or the largest of ``sizes``: 2K asks how the variants do
+when expert data is scarce). Every run flies the same budget of real samples and is evaluated on
 the same held-out (validation) seeds; curves are success rate vs real samples,
 mean ± std over seeds. Each run's kept policy (its best evaluation) then flies
 separate test seeds, so the table also says how good the policy a user gets
@@ -71,7 +72,7 @@ def _one_run(cfg, test_episodes: int) -> str:
 
 def study(dataset: str | Path, out: str | Path, rq1: bool = True, rq2: bool = True, seeds: int = 3,
           sizes: tuple[int, ...] = RQ1_SIZES, work: str | Path | None = None, real_samples: int = 10_000,
-          gan_epochs: int = 4, jobs: int = 2, overrides: dict | None = None, test_episodes: int = 50) -> dict:
+          gan_epochs: int = 20, jobs: int = 2, overrides: dict | None = None, test_episodes: int = 50) -> dict:
     """Run (or reuse) every run of the plan into ``out/runs``, then write the report into ``out``."""
     from train.mgh import MghConfig
 
@@ -127,6 +128,7 @@ def summarise(runs_dir: Path, rq1: bool, rq2: bool, sizes: tuple[int, ...]) -> d
     if rq1:
         metrics["rq1"] = [_group(runs_of(f"mgh-{n}"), f"MGH {n // 1000}K") for n in sizes if runs_of(f"mgh-{n}")]
     if rq2:
+        metrics["rq2_expert_samples"] = max(sizes)
         metrics["rq2"] = [_group(runs_of(f"{v}-{max(sizes)}"), v) for v in RQ2_VARIANTS
                           if runs_of(f"{v}-{max(sizes)}")]
         by = {g["label"]: g for g in metrics["rq2"]}
@@ -143,8 +145,9 @@ def write_report(metrics: dict, out: Path) -> Path:
     images, tables = [], []
     keys = ["label", "seeds", "final_success", "final_success_std", "kept_policy_test_success", "converged_runs",
             "samples_to_convergence", "wall_time_s"]
+    rq2_size = metrics.get("rq2_expert_samples", 10_000)
     for key, title in (("rq1", "RQ1 (Figure 3): MGH by expert-data size"),
-                       ("rq2", "RQ2 (Figure 4): variants with 10K expert samples")):
+                       ("rq2", f"RQ2 (Figure 4): variants with {rq2_size / 1000:g}K expert samples")):
         if not metrics.get(key):
             continue
         fig, ax = plt.subplots(figsize=(7, 4))

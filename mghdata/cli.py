@@ -59,13 +59,14 @@ def _camera_size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _episodes(text: str | None) -> list[int] | None:
+def _int_list(text: str | None, option: str) -> list[int] | None:
+    """``"2000,5000"`` -> ``[2000, 5000]``; a user error names the option."""
     if text is None:
         return None
     try:
         return [int(v) for v in text.split(",") if v.strip()]
     except ValueError:
-        raise BadArgumentError(f"--episodes must be a comma-separated list of integers, got {text!r}") from None
+        raise BadArgumentError(f"{option} must be a comma-separated list of integers, got {text!r}") from None
 
 
 def _print(summary: dict) -> None:
@@ -417,7 +418,7 @@ def convert(
     else:
         if not path.is_dir():
             raise BadArgumentError(f"{path}: --to mcap converts a LeRobot dataset folder")
-        summary = lerobot_to_mcap(path, output, episodes=_episodes(episodes), overwrite=overwrite)
+        summary = lerobot_to_mcap(path, output, episodes=_int_list(episodes, '--episodes'), overwrite=overwrite)
     typer.echo(f"{summary.episodes} episodes, {summary.frames} frames -> {summary.path}")
 
 
@@ -826,26 +827,36 @@ def eval_policy_command(
 def eval_study(
     dataset: Annotated[Path, typer.Option(help="The full expert dataset (subsets are drawn from it).")],
     output: Output,
-    rq1: Annotated[bool, typer.Option("--rq1", help="MGH with 2K, 5K, 8K and 10K expert samples.")] = False,
-    rq2: Annotated[bool, typer.Option("--rq2", help="ddpg, ddpg-her, ddpg-gan and mgh at 10K.")] = False,
+    rq1: Annotated[bool, typer.Option("--rq1", help="MGH with each of --sizes expert samples.")] = False,
+    rq2: Annotated[bool, typer.Option("--rq2", help="ddpg, ddpg-her, ddpg-gan and mgh at the largest size.")]
+    = False,
+    sizes: Annotated[str, typer.Option(help="Expert-data sizes, comma-separated (the paper's by default).")]
+    = "2000,5000,8000,10000",
     seeds: Annotated[int, typer.Option(help="Seeds per setting.")] = 3,
     real_samples: Annotated[int, typer.Option(help="Real samples each run flies.")] = 10_000,
     work: Annotated[Path | None, typer.Option(help="Folder with data-N / gan-N (e.g. an `eval homography "
                                                    "--study` work folder) to reuse [default: OUTPUT/work].")] = None,
     jobs: Annotated[int, typer.Option(help="Runs at once (one process each).")] = 2,
+    gan_epochs: Annotated[int, typer.Option(help="Epochs of each world model made here (as `train gan --steps`).")]
+    = 20,
 ) -> None:
     """The paper's RQ1 (Figure 3) and RQ2 (Figure 4): success vs real samples, mean ± std over seeds.
 
     Finished runs in OUTPUT/runs are reused, so an interrupted study resumes.
 
-    Example: `mghdata eval study --dataset datasets/room --rq1 --rq2 --seeds 3 -o reports/mgh-study`
+    Example: `mghdata eval study --dataset datasets/room --rq1 --rq2 --seeds 3 -o reports/mgh-study`;
+    `--rq2 --sizes 2000` compares the four variants with scarce expert data.
     """
     from eval.mgh_study import study
 
-    if seeds < 1 or jobs < 1:
-        raise BadArgumentError("--seeds and --jobs must be at least 1")
+    if seeds < 1 or jobs < 1 or gan_epochs < 1:
+        raise BadArgumentError("--seeds, --jobs and --gan-epochs must be at least 1")
+    sizes_list = _int_list(sizes, "--sizes")
+    if not sizes_list or min(sizes_list) < 1:
+        raise BadArgumentError(f"--sizes must list positive sample counts, got {sizes!r}")
     output.mkdir(parents=True, exist_ok=True)
-    metrics = study(dataset, output, rq1, rq2, seeds, work=work, real_samples=real_samples, jobs=jobs)
+    metrics = study(dataset, output, rq1, rq2, seeds, sizes=tuple(sizes_list), work=work, real_samples=real_samples,
+                    gan_epochs=gan_epochs, jobs=jobs)
     for key in ("rq1", "rq2"):
         for g in metrics.get(key, []):
             typer.echo(f"{key} {g['label']:>10}: final success {g['final_success']:.0%} ± "
@@ -935,7 +946,7 @@ def eval_homography_command(
 
     cfg = HomographyConfig(tau=tau, min_inliers=min_inliers, upscale=upscale)
     if study is not None:
-        metrics = run_study(dataset, output, _episodes(study) or [], val=val, epochs=steps, pairs=pairs,
+        metrics = run_study(dataset, output, _int_list(study, '--study') or [], val=val, epochs=steps, pairs=pairs,
                             overwrite=overwrite)
         for row in metrics["rows"]:
             h = row["homography"]

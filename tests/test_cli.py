@@ -128,3 +128,9 @@ def test_demo_runs_end_to_end(capsys: pytest.CaptureFixture, tmp_path: Path) -> 
     for name in ("flights/room.mcap", "datasets/room/meta/info.json", "runs/gan/checkpoints/generator.safetensors",
                  "reports/gan/report.html", "runs/mgh/checkpoints/policy.safetensors", "reports/mgh/metrics.json"):
         assert (tmp_path / "demo" / name).exists(), name
+
+
+def test_eval_study_names_a_bad_sizes_list(capsys: pytest.CaptureFixture, tmp_path: Path) -> None:
+    code, _, err = run(capsys, "eval", "study", "--dataset", str(tmp_path), "-o", str(tmp_path / "s"), "--rq2",
+                       "--sizes", "2K,5K")
+    assert_one_line_error(code, err, "--sizes must be a comma-separated list of integers, got '2K,5K'")
