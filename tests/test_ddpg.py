@@ -73,7 +73,7 @@ def test_ddpg_her_reaches_goals_far_more_often_than_random_and_than_ddpg_alone()
 
 def test_q_filter_clones_only_demonstrations_the_critic_rates_better() -> None:
     """The critic learns that the demonstrated action scores 0 and another scores 1: the Q-filtered actor
-    follows the critic, the unfiltered one (pre-training's ``q_filter=False``) clones the demonstration."""
+    follows the critic, the unfiltered one (``q_filter=False``, the MGH loop's default) clones the demonstration."""
     rng = np.random.default_rng(0)
     demo_action, good_action = np.array([0.6, -0.6]), np.array([-0.6, 0.6])
     n = 256

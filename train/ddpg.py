@@ -38,7 +38,7 @@ class DDPGConfig:
     action_l2: float = 1.0
     """Penalty on the actor's squared actions (HER paper)."""
     bc_weight: float = 0.0
-    """Behaviour-cloning term on demonstration rows, Q-filtered (Nair et al. 2018); 0 is plain DDPG."""
+    """Behaviour-cloning term on demonstration rows (Nair et al. 2018; ``update``'s ``q_filter``); 0 is plain DDPG."""
 
 
 class DDPG:
@@ -81,8 +81,8 @@ class DDPG:
     def update(self, batch: dict[str, np.ndarray], q_filter: bool = True) -> dict[str, float]:
         """One critic and one actor step on ``batch`` (obs, goal, action, reward, next_obs, done), then soft targets.
 
-        ``q_filter=False`` clones every demonstrated action: while the critic is still untrained its verdict
-        on which action is better is noise."""
+        ``q_filter=False`` clones every demonstrated action rather than only those the critic rates above the
+        actor's (Nair et al.'s Q-filter; see ``MghConfig.q_filter`` for why the MGH loop clones them all)."""
         t = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in batch.items()}
         with torch.no_grad():
             next_q = self.q(t["next_obs"], t["goal"], self.policy(t["next_obs"], t["goal"], target=True), target=True)

@@ -14,8 +14,8 @@ mgh        yes  yes
 Algorithm 2 as run here: the replay buffer starts with the expert dataset
 (line 5); the world model is a pre-trained ``train gan`` run (line 6) and the
 frame encoder, then the actor-critic, are fitted on the dataset (line 7; the
-actor clones every expert action then, and only the critic's preferred ones
-after the first flight, see ``pretrain_q_filter``). Each
+actor's behaviour-cloning term clones every expert action, then and after,
+see ``q_filter``). Each
 episode the policy flies one real episode in the QuadRoom simulator with
 exploration noise, within a budget of real samples (lines 9-13); the world
 model adds imagined rollouts of ``horizon`` steps from real frames under the
@@ -103,11 +103,14 @@ class MghConfig(DDPGConfig):
     keep_best: bool = True
     """The run's policy is its best evaluation (the latest of equals), as Stable-Baselines3's EvalCallback
     keeps a best model: the curves oscillate, and the last checkpoint may be a trough. False keeps the last."""
-    q_filter: bool = True
-    """Q-filter the behaviour cloning after pre-training (False: clone every expert action throughout)."""
+    q_filter: bool = False
+    """Q-filter the behaviour cloning after pre-training (Nair et al.'s protocol). By default every expert
+    action is cloned throughout: with the filter, fine-tuning lost and regained the cloned policy's success
+    (troughs of 0-10 % from 100 % at 8K expert samples) and ended lower at 2K (kept policies 46-80 % on
+    test seeds against 84-96 % unfiltered; 3 seeds each)."""
     bc_weight: float = 2.0
-    """Q-filtered behaviour cloning of the expert rows (Nair et al. 2018): keeps the pre-trained actor near
-    the demonstrations where the critic cannot yet tell better; 0 is the paper's plain DDPG."""
+    """Behaviour cloning of the expert rows (Nair et al. 2018): keeps the actor near the demonstrations
+    while the critic's gradient improves on them; 0 is the paper's plain DDPG."""
     actor_lr: float = 1e-4
     """DDPG's (Lillicrap et al.) actor rate: at the HER paper's 1e-3 the policy reached and then lost
     100 % success within 6K real samples here."""
