@@ -9,8 +9,8 @@ mean ± std over seeds. Each run's kept policy (its best evaluation) then flies
 separate test seeds, so the table also says how good the policy a user gets
 is. Subsets and world models come from a homography study's work folder
 (``eval homography --study``: ``data-N`` and ``gan-N``) when given, else they
-are made here the same way. Finished runs are reused, so an interrupted
-study resumes where it stopped.
+are made here the same way, for the sizes that still have runs to do.
+Finished runs are reused, so an interrupted study resumes where it stopped.
 """
 
 from __future__ import annotations
@@ -57,8 +57,13 @@ def _prepare(dataset: Path, work: Path, sizes: set[int], gan_epochs: int, seed: 
             train(GanConfig(dataset=str(subset), output=str(gan), epochs=gan_epochs, seed=seed), overwrite=True)
 
 
+def _finished(run: Path) -> bool:
+    """Trained and its kept policy flown: all the report reads (so a run's JSON files alone count)."""
+    return (run / "summary.json").exists() and (run / "test" / "metrics.json").exists()
+
+
 def _one_run(cfg, test_episodes: int) -> str:
-    """Train one run (unless finished), then fly its kept policy on the test seeds (unless flown)."""
+    """Train one run (unless trained), then fly its kept policy on the test seeds (unless flown)."""
     from eval.policy import eval_policy
     from train.mgh import train
 
@@ -79,11 +84,12 @@ def study(dataset: str | Path, out: str | Path, rq1: bool = True, rq2: bool = Tr
     out = Path(out)
     work = Path(work) if work is not None else out / "work"
     runs = plan(rq1, rq2, tuple(sizes), seeds)
-    _prepare(Path(dataset), work, {size for _, size, _ in runs}, gan_epochs, seed=0)
+    todo = [(v, size, s) for v, size, s in runs if not _finished(out / "runs" / f"{v}-{size}-seed{s}")]
+    _prepare(Path(dataset), work, {size for _, size, _ in todo}, gan_epochs, seed=0)
     threads = max(1, 2 // max(1, jobs))
     configs = [replace(MghConfig(dataset=str(work / f"data-{size}"), output=str(out / "runs" / f"{v}-{size}-seed{s}"),
                                  variant=v, world_model=str(work / f"gan-{size}"), real_samples=real_samples,
-                                 seed=s, threads=threads), **(overrides or {})) for v, size, s in runs]
+                                 seed=s, threads=threads), **(overrides or {})) for v, size, s in todo]
     if jobs > 1:
         with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
             list(pool.map(_one_run, configs, repeat(test_episodes)))

@@ -203,3 +203,6 @@ def test_study_runs_every_variant_reports_figures_and_resumes(quad_dataset: Path
     stamps = [t.stat().st_mtime_ns for t in tests]
     assert study(quad_dataset, tmp_path / "study", **kw) == metrics  # finished runs are reused, not redone
     assert [t.stat().st_mtime_ns for t in tests] == stamps
+    # Runs finished elsewhere (their JSON files copied in) need neither subsets nor world models.
+    assert study(quad_dataset, tmp_path / "study", **{**kw, "work": tmp_path / "no-work"}) == metrics
+    assert not (tmp_path / "no-work").exists()
