@@ -3,9 +3,10 @@
 RQ1: MGH trained with 2K, 5K, 8K and 10K expert samples (each with a world
 model fitted on the same subset). RQ2: DDPG, DDPG-HER, DDPG-GAN and MGH on the
 largest set (10K, or the largest of ``sizes``: 2K asks how the variants do
-when expert data is scarce). Every run flies the same budget of real samples and is evaluated on
-the same held-out (validation) seeds; curves are success rate vs real samples,
-mean ± std over seeds. Each run's kept policy (its best evaluation) then flies
+when expert data is scarce). Every run flies the same budget of real samples
+and is evaluated on the same held-out (validation) seeds; curves are success
+rate vs real samples, mean ± std over seeds. Each run's kept policy (its best
+evaluation) then flies
 separate test seeds, so the table also says how good the policy a user gets
 is. Subsets and world models come from a homography study's work folder
 (``eval homography --study``: ``data-N`` and ``gan-N``) when given, else they

@@ -418,7 +418,7 @@ def convert(
     else:
         if not path.is_dir():
             raise BadArgumentError(f"{path}: --to mcap converts a LeRobot dataset folder")
-        summary = lerobot_to_mcap(path, output, episodes=_int_list(episodes, '--episodes'), overwrite=overwrite)
+        summary = lerobot_to_mcap(path, output, episodes=_int_list(episodes, "--episodes"), overwrite=overwrite)
     typer.echo(f"{summary.episodes} episodes, {summary.frames} frames -> {summary.path}")
 
 
@@ -946,7 +946,7 @@ def eval_homography_command(
 
     cfg = HomographyConfig(tau=tau, min_inliers=min_inliers, upscale=upscale)
     if study is not None:
-        metrics = run_study(dataset, output, _int_list(study, '--study') or [], val=val, epochs=steps, pairs=pairs,
+        metrics = run_study(dataset, output, _int_list(study, "--study") or [], val=val, epochs=steps, pairs=pairs,
                             overwrite=overwrite)
         for row in metrics["rows"]:
             h = row["homography"]

@@ -106,7 +106,7 @@ class MghConfig(DDPGConfig):
     q_filter: bool = False
     """Q-filter the behaviour cloning after pre-training (Nair et al.'s protocol). By default every expert
     action is cloned throughout: with the filter, fine-tuning lost and regained the cloned policy's success
-    (troughs of 0-10 % from 100 % at 8K expert samples) and ended lower at 2K (kept policies 46-80 % on
+    (troughs of 0-15 % from 100 % at 8K expert samples) and ended lower at 2K (kept policies 46-80 % on
     test seeds against 84-96 % unfiltered; 3 seeds each)."""
     bc_weight: float = 2.0
     """Behaviour cloning of the expert rows (Nair et al. 2018): keeps the actor near the demonstrations
