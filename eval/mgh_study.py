@@ -6,12 +6,12 @@ largest set (10K, or the largest of ``sizes``: 2K asks how the variants do
 when expert data is scarce). Every run flies the same budget of real samples
 and is evaluated on the same held-out (validation) seeds; curves are success
 rate vs real samples, mean ± std over seeds. Each run's kept policy (its best
-evaluation) then flies
-separate test seeds, so the table also says how good the policy a user gets
-is. Subsets and world models come from a homography study's work folder
-(``eval homography --study``: ``data-N`` and ``gan-N``) when given, else they
-are made here the same way, for the sizes that still have runs to do.
-Finished runs are reused, so an interrupted study resumes where it stopped.
+evaluation) then flies separate test seeds, so the table also says how good
+the policy a user gets is. Subsets and world models come from a homography
+study's work folder (``eval homography --study``: ``data-N`` and ``gan-N``)
+when given, else they are made here the same way, for the sizes that still
+have runs to do. Finished runs are reused, so an interrupted study resumes
+where it stopped.
 """
 
 from __future__ import annotations
