@@ -19,6 +19,7 @@ from mghdata.datasets import LeRobotFolder
 from mghdata.errors import BadArgumentError
 from mghdata.log.reader import FlightLogReader
 from mghdata.log.schemas import TOPIC_DETECTION
+from train.provenance import dataset_hash
 
 
 def test_info_counts_episodes_samples_and_success(sim_log: Path, quad_dataset: Path) -> None:
@@ -94,3 +95,14 @@ def test_validate_names_each_problem(quad_dataset: Path, tmp_path: Path) -> None
     assert any("info.json says" in p for p in validate(broken))
     next((broken / "data").rglob("*.parquet")).unlink()
     assert any(p.startswith("missing file data/") for p in validate(broken))
+
+
+def test_dataset_hash_is_content_not_json_key_order(tmp_path: Path) -> None:
+    """lerobot writes stats.json keys in set order; the same data must keep its provenance hash."""
+    versions = {"a": {"x": [1.0], "y": [2.0]}, "b": {"y": [2.0], "x": [1.0]}, "c": {"x": [1.0], "y": [3.0]}}
+    for name, stats in versions.items():
+        (tmp_path / name / "meta").mkdir(parents=True)
+        (tmp_path / name / "meta" / "stats.json").write_text(json.dumps(stats))
+        (tmp_path / name / "data.parquet").write_bytes(b"PAR1\x00\x01")
+    assert dataset_hash(tmp_path / "a") == dataset_hash(tmp_path / "b")
+    assert dataset_hash(tmp_path / "a") != dataset_hash(tmp_path / "c")

@@ -3,18 +3,33 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import subprocess
 from pathlib import Path
 
 
 def dataset_hash(root: str | Path) -> str:
-    """Content hash of a dataset's files (provenance of every run)."""
+    """Content hash of a dataset's files (provenance of every run).
+
+    JSON files are hashed as their sorted-key form: lerobot writes ``meta/stats.json``
+    with its keys in set order, which changes with Python's per-process hash seed,
+    so the same data written twice would otherwise hash differently.
+    """
     digest = hashlib.sha256()
     for path in sorted(Path(root).rglob("*")):
         if path.is_file():
             digest.update(str(path.relative_to(root)).encode())
-            digest.update(path.read_bytes())
+            digest.update(_canonical_bytes(path))
     return digest.hexdigest()[:16]
+
+
+def _canonical_bytes(path: Path) -> bytes:
+    if path.suffix == ".json":
+        try:
+            return json.dumps(json.loads(path.read_text()), sort_keys=True).encode()
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            pass  # not valid JSON: its bytes are its content
+    return path.read_bytes()
 
 
 def git_revision() -> str:
