@@ -54,8 +54,10 @@ def _prepare(dataset: Path, work: Path, sizes: set[int], gan_epochs: int, seed: 
             if not (source / "meta").exists():
                 split(dataset, work / "split", val_fraction=0.15, seed=seed)
             subsample(source, subset, samples=size, seed=seed)
-        if not (gan / "checkpoints" / "trainer.pt").exists():
-            train(GanConfig(dataset=str(subset), output=str(gan), epochs=gan_epochs, seed=seed), overwrite=True)
+        if not (gan / "fidelity.json").exists():  # unfinished: resume from its last epoch, if it has one
+            resume = (gan / "checkpoints" / "trainer.pt").exists()
+            train(GanConfig(dataset=str(subset), output=str(gan), epochs=gan_epochs, seed=seed),
+                  overwrite=not resume, resume=resume)
 
 
 def _finished(run: Path) -> bool:

@@ -206,3 +206,21 @@ def test_study_runs_every_variant_reports_figures_and_resumes(quad_dataset: Path
     # Runs finished elsewhere (their JSON files copied in) need neither subsets nor world models.
     assert study(quad_dataset, tmp_path / "study", **{**kw, "work": tmp_path / "no-work"}) == metrics
     assert not (tmp_path / "no-work").exists()
+
+
+
+def test_study_resumes_a_world_model_it_was_interrupted_training(quad_dataset: Path, tmp_path: Path) -> None:
+    """A GAN folder without fidelity.json is unfinished: the study resumes it, keeping the epochs it has."""
+    from eval.mgh_study import _prepare
+
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "data-100").symlink_to(quad_dataset)
+    _prepare(quad_dataset, work, {100}, gan_epochs=1, seed=0)
+    gan = work / "gan-100"
+    first = (gan / "metrics.jsonl").read_text()
+    (gan / "fidelity.json").unlink()  # as if stopped after its last epoch
+    _prepare(quad_dataset, work, {100}, gan_epochs=2, seed=0)
+    resumed = (gan / "metrics.jsonl").read_text()
+    assert resumed.startswith(first) and [json.loads(line)["epoch"] for line in resumed.splitlines()] == [1, 2]
+    assert (gan / "fidelity.json").exists()

@@ -254,10 +254,10 @@ def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progres
                         "opt_d": opt_d.state_dict(), "epoch": epoch + 1}, run / "checkpoints" / "trainer.pt")
     writer.close()
     figures = fidelity(model, data, val_rows, cfg.eval_pairs, cfg.seed)
-    (run / "fidelity.json").write_text(json.dumps(figures, indent=2))
     model.save(run / "checkpoints" / "generator.safetensors",
                {"epoch": cfg.epochs, **provenance,
                 "fidelity": {k: v for k, v in figures.items() if not isinstance(v, dict | list)}})
+    (run / "fidelity.json").write_text(json.dumps(figures, indent=2))  # last: it marks the run finished
     return run
 
 
