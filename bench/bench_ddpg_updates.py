@@ -4,8 +4,9 @@ Rows, all on the same frames (random-action QuadRoom flights, with the detector'
 
 * ours: ``train.ddpg.DDPG`` on ``EpisodeBuffer`` samples (HER ``future``, k=4, ``success_ends_episode``)
   of features from a frozen ``train.goal_policy.FrameEncoder``: an MLP step on [64 features + 6 state]
-  + 4-d goal, with the MGH stage's Q-filtered behaviour cloning (``bc_weight=1``, half the episodes
-  marked as demonstrations). Also ``buffer.sample`` alone, the one-off cost of encoding frames
+  + 4-d goal, with Q-filtered behaviour cloning (``bc_weight=1``, half the episodes marked as
+  demonstrations; the filter's extra critic pass makes this the costlier form of the MGH stage's update,
+  whose default clones without it). Also ``buffer.sample`` alone, the one-off cost of encoding frames
   (``FrameEncoder.encode``, batched as for the dataset and imagined rollouts, and one frame at a time
   as ``fly_episode`` does), and the amortised rate at the MGH loop's ratio of 40 updates per episode
   of ~85 new frames (and, for the ``mgh`` variant, plus the 32 x 3 imagined transitions, 192 frames,

@@ -9,9 +9,9 @@ samples at which the curve first reached 90 % and at which it converged (``eval.
 updates and updates per second of update time.
 
 * MGH: ``train.mgh.train`` with ``variant="mgh"`` (GAN world model ``--world-model``, HER future/4, frozen frame
-  encoder fitted on the dataset, Q-filtered BC), or a finished run folder given with ``--skip-mgh``. Its time is
-  its own clock (``summary.json``'s ``wall_time_s``, which starts after the dataset is loaded); the time of each
-  evaluation is read from the checkpoint ``train`` saves right after it.
+  encoder fitted on the dataset, BC on every expert action: ``MghConfig``'s defaults), or a finished run folder
+  given with ``--skip-mgh``. Its time is its own clock (``summary.json``'s ``wall_time_s``, which starts after
+  the dataset is loaded); the time of each evaluation is read from the checkpoint ``train`` saves right after it.
 * SB3: ``stable_baselines3.DDPG`` with ``MultiInputPolicy`` and ``HerReplayBuffer`` (``future``,
   ``n_sampled_goal=4``) on ``FlatQuadRoom``, a wrapper of ``QuadRoomEnv`` whose observation is a flat Dict:
   ``observation`` the 64x64x3 uint8 image, ``state`` the 6-d IMU state, ``achieved_goal`` and ``desired_goal``.
