@@ -89,3 +89,22 @@ def test_q_filter_clones_only_demonstrations_the_critic_rates_better() -> None:
         final[q_filter] = agent.act(obs, goal).mean(0)
     for q_filter, towards, away in ((True, good_action, demo_action), (False, demo_action, good_action)):
         assert np.linalg.norm(final[q_filter] - towards) < np.linalg.norm(final[q_filter] - away), (q_filter, final)
+
+
+def test_actor_average_is_the_running_mean_then_an_exponential_average_of_the_actor() -> None:
+    """``policy_average`` r: after update n the average moved toward the actor by max(r, 1/n); 0 is the actor."""
+    rng = np.random.default_rng(0)
+    n = 64
+    batch = {k: rng.uniform(-1, 1, (n, 2)) for k in ("obs", "goal", "next_obs", "action")}
+    batch.update(reward=rng.random(n), done=np.zeros(n))
+    plain = DDPG(2, 2, 2, DDPGConfig(hidden=(8,)))
+    assert plain.actor_average is plain.actor
+    agent = DDPG(2, 2, 2, DDPGConfig(hidden=(8,), policy_average=0.3, actor_lr=0.05), seed=0)
+    expected = [p.detach().clone() for p in agent.actor.parameters()]
+    for step in range(1, 7):
+        agent.update(batch)
+        rate = max(0.3, 1 / step)
+        expected = [e + rate * (p.detach() - e) for e, p in zip(expected, agent.actor.parameters())]
+    for e, a, p in zip(expected, agent.actor_average.parameters(), agent.actor.parameters()):
+        assert np.allclose(e.numpy(), a.detach().numpy(), atol=1e-6)
+        assert not np.allclose(a.detach().numpy(), p.detach().numpy())  # it lags the actor

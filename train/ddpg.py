@@ -11,6 +11,7 @@ episode (success, where the task stops there, and collisions).
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -39,6 +40,9 @@ class DDPGConfig:
     """Penalty on the actor's squared actions (HER paper)."""
     bc_weight: float = 0.0
     """Behaviour-cloning term on demonstration rows (Nair et al. 2018; ``update``'s ``q_filter``); 0 is plain DDPG."""
+    policy_average: float = 0.0
+    """Rate of ``actor_average``, an exponential moving average of the actor's weights (a running mean until
+    1/updates falls below it); 0 makes ``actor_average`` the actor itself."""
 
 
 class DDPG:
@@ -52,6 +56,9 @@ class DDPG:
         self.actor_target = mlp(obs_dim + goal_dim, action_dim, cfg.hidden)
         self.critic_target = mlp(obs_dim + goal_dim + action_dim, 1, cfg.hidden)
         self.actor_target.load_state_dict(self.actor.state_dict())
+        self.actor_average = copy.deepcopy(self.actor) if cfg.policy_average else self.actor
+        """The actor to evaluate and deploy: its average over recent updates smooths their churn."""
+        self._averaged = 0
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
@@ -107,6 +114,11 @@ class DDPG:
             for net, target in ((self.actor, self.actor_target), (self.critic, self.critic_target)):
                 for p, tp in zip(net.parameters(), target.parameters()):
                     tp.mul_(1 - self.cfg.tau).add_(self.cfg.tau * p)
+            if self.cfg.policy_average:
+                self._averaged += 1
+                rate = max(self.cfg.policy_average, 1 / self._averaged)
+                for p, ap in zip(self.actor.parameters(), self.actor_average.parameters()):
+                    ap.lerp_(p, rate)
         return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item()}
 
 

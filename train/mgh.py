@@ -115,6 +115,11 @@ class MghConfig(DDPGConfig):
     """DDPG's (Lillicrap et al.) actor rate: at the HER paper's 1e-3 the policy reached and then lost
     100 % success within 6K real samples here."""
     tau: float = 0.01
+    policy_average: float = 0.0
+    """Evaluate and keep an average of the actor's recent weights (``DDPG.actor_average``, at this rate) rather
+    than its latest; flights still use the latest. 0.002 (about the last 500 updates, one evaluation interval)
+    smoothed the dips between evaluations in the runs measured (README, Benchmarks, "averaged actor"); off by
+    default until the study is rerun with it."""
     seed: int = 0
     threads: int = 2
 
@@ -256,7 +261,7 @@ def train(cfg: MghConfig, overwrite: bool = False, progress: bool = True) -> Pat
     encoder, encoder_loss = fit_encoder(data.images, data.achieved_goals, cfg.encoder_epochs, seed=cfg.seed,
                                         features=cfg.encoder_features)
     agent = DDPG(cfg.encoder_features + data.states.shape[1], GOAL_DIM, ACTION_DIM, cfg, seed=cfg.seed)
-    policy = GoalPolicy(encoder, agent.actor, normaliser, cfg.hidden, {"variant": cfg.variant})
+    policy = GoalPolicy(encoder, agent.actor_average, normaliser, cfg.hidden, {"variant": cfg.variant})
     buffer = EpisodeBuffer(success_ends_episode=True)
     features = policy.observe(data.images, data.states)
     for rows in _dataset_episodes(data):

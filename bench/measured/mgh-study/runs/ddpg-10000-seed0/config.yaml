@@ -1,0 +1,42 @@
+gamma: 0.98
+tau: 0.01
+actor_lr: 0.0001
+critic_lr: 0.001
+batch_size: 256
+hidden:
+- 256
+- 256
+exploration_noise: 0.2
+random_action_prob: 0.2
+action_l2: 1.0
+bc_weight: 2.0
+dataset: /work/rq3/work/data-10000
+output: /work/rq3/mgh-study/runs/ddpg-10000-seed0
+variant: ddpg
+world_model: /work/rq3/work/gan-10000
+real_samples: 10000
+offline: false
+offline_rounds: 100
+max_steps: 100
+her_strategy: future
+her_k: 4
+updates_per_episode: 40
+pretrain_updates: 1000
+pretrain_q_filter: false
+encoder_epochs: 8
+encoder_features: 64
+model_rollouts: 32
+horizon: 3
+gan_updates: 1
+gan_batch: 64
+eval_every: 1000
+eval_episodes: 20
+success_threshold: 0.9
+keep_best: true
+q_filter: false
+seed: 0
+threads: 1
+provenance:
+  dataset_hash: 4787eb4af85cbae1
+  git_revision: 75ed5e2
+  dataset_transitions: 9988
