@@ -30,6 +30,8 @@ from mghdata.errors import BadArgumentError
 
 RQ1_SIZES = (2000, 5000, 8000, 10000)
 RQ2_VARIANTS = ("ddpg", "ddpg-her", "ddpg-gan", "mgh")
+STUDY_FIELDS = ("dataset", "output", "variant", "world_model", "real_samples", "seed", "threads")
+"""``MghConfig`` fields the study sets for each run; the CLI's ``--config`` leaves them alone."""
 
 
 def plan(rq1: bool, rq2: bool, sizes: tuple[int, ...], seeds: int) -> list[tuple[str, int, int]]:

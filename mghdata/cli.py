@@ -550,22 +550,27 @@ def recover(path: Annotated[Path, typer.Argument(help="An MCAP file cut short (e
     _print(run(path, output, overwrite=overwrite))
 
 
-def _build_config(cls: type, config: Path | None, flags: dict, **fixed: object) -> object:
-    """A config dataclass from a YAML file (``--config``), overridden by the flags given."""
+def _config_fields(cls: type, config: Path | None) -> dict:
+    """The settings of the dataclass ``cls`` in a YAML file (``--config``); other keys are ignored, so a run's
+    own ``config.yaml`` can be given back."""
     import yaml
 
-    fields = {}
-    if config is not None:
-        try:
-            fields = yaml.safe_load(config.read_text()) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            raise BadArgumentError(f"{config}: unreadable config ({exc.__class__.__name__})") from None
-        if not isinstance(fields, dict):
-            raise BadArgumentError(f"{config}: a config file must be a YAML mapping of settings")
-    given = {k: v for k, v in flags.items() if v is not None}
-    known = {k: v for k, v in fields.items() if k in cls.__dataclass_fields__}
+    if config is None:
+        return {}
     try:
-        return cls(**{**known, **given, **fixed})
+        fields = yaml.safe_load(config.read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise BadArgumentError(f"{config}: unreadable config ({exc.__class__.__name__})") from None
+    if not isinstance(fields, dict):
+        raise BadArgumentError(f"{config}: a config file must be a YAML mapping of settings")
+    return {k: v for k, v in fields.items() if k in cls.__dataclass_fields__}
+
+
+def _build_config(cls: type, config: Path | None, flags: dict, **fixed: object) -> object:
+    """A config dataclass from a YAML file (``--config``), overridden by the flags given."""
+    given = {k: v for k, v in flags.items() if v is not None}
+    try:
+        return cls(**{**_config_fields(cls, config), **given, **fixed})
     except TypeError as exc:
         raise BadArgumentError(f"bad config: {exc}") from None
 
@@ -839,24 +844,31 @@ def eval_study(
     jobs: Annotated[int, typer.Option(help="Runs at once (one process each).")] = 2,
     gan_epochs: Annotated[int, typer.Option(help="Epochs of each world model made here (as `train gan --steps`).")]
     = 20,
+    config: Annotated[Path | None, typer.Option(help="YAML file of `train ddpg` settings for every run (e.g. "
+                                                     "`policy_average: 0.002`); the study's own (dataset, variant, "
+                                                     "world model, real samples, seed, threads) are kept.")] = None,
 ) -> None:
     """The paper's RQ1 (Figure 3) and RQ2 (Figure 4): success vs real samples, mean ± std over seeds.
 
-    Finished runs in OUTPUT/runs are reused, so an interrupted study resumes.
+    Finished runs in OUTPUT/runs are reused, so an interrupted study resumes (and a study with another
+    --config needs another OUTPUT).
 
     Example: `mghdata eval study --dataset datasets/room --rq1 --rq2 --seeds 3 -o reports/mgh-study`;
     `--rq2 --sizes 2000` compares the four variants with scarce expert data.
     """
-    from eval.mgh_study import study
+    from eval.mgh_study import STUDY_FIELDS, study
+    from train.mgh import MghConfig
 
     if seeds < 1 or jobs < 1 or gan_epochs < 1:
         raise BadArgumentError("--seeds, --jobs and --gan-epochs must be at least 1")
     sizes_list = _int_list(sizes, "--sizes")
     if not sizes_list or min(sizes_list) < 1:
         raise BadArgumentError(f"--sizes must list positive sample counts, got {sizes!r}")
+    overrides = {k: v for k, v in _config_fields(MghConfig, config).items() if k not in STUDY_FIELDS}
+    _build_config(MghConfig, None, overrides, dataset=str(dataset), output=str(output), variant="ddpg")  # checks them
     output.mkdir(parents=True, exist_ok=True)
     metrics = study(dataset, output, rq1, rq2, seeds, sizes=tuple(sizes_list), work=work, real_samples=real_samples,
-                    gan_epochs=gan_epochs, jobs=jobs)
+                    gan_epochs=gan_epochs, jobs=jobs, overrides=overrides)
     for key in ("rq1", "rq2"):
         for g in metrics.get(key, []):
             typer.echo(f"{key} {g['label']:>10}: final success {g['final_success']:.0%} ± "

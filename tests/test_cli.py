@@ -130,6 +130,28 @@ def test_demo_runs_end_to_end(capsys: pytest.CaptureFixture, tmp_path: Path) -> 
         assert (tmp_path / "demo" / name).exists(), name
 
 
+def test_eval_study_applies_a_config_file_to_every_run_but_keeps_its_own_settings(
+        capsys: pytest.CaptureFixture, quad_dataset: Path, gan_run: Path, tmp_path: Path) -> None:
+    import yaml
+
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "data-100").symlink_to(quad_dataset)
+    (work / "gan-100").symlink_to(gan_run)
+    tiny = {"pretrain_updates": 10, "updates_per_episode": 5, "encoder_epochs": 1, "model_rollouts": 4,
+            "horizon": 2, "gan_batch": 8, "eval_every": 30, "eval_episodes": 2, "max_steps": 30, "batch_size": 32,
+            "hidden": [32, 32]}
+    config = tmp_path / "study.yaml"
+    config.write_text(yaml.safe_dump({**tiny, "policy_average": 0.002, "seed": 7, "real_samples": 5}))
+    code, out, err = run(capsys, "eval", "study", "--dataset", str(quad_dataset), "-o", str(tmp_path / "s"), "--rq1",
+                         "--sizes", "100", "--seeds", "1", "--real-samples", "30", "--jobs", "1", "--work", str(work),
+                         "--config", str(config))
+    assert code == 0, err
+    ran = yaml.safe_load((tmp_path / "s" / "runs" / "mgh-100-seed0" / "config.yaml").read_text())
+    assert ran["policy_average"] == 0.002 and ran["pretrain_updates"] == 10  # the file's settings
+    assert ran["seed"] == 0 and ran["real_samples"] == 30  # the study's own
+
+
 def test_eval_study_names_a_bad_sizes_list(capsys: pytest.CaptureFixture, tmp_path: Path) -> None:
     code, _, err = run(capsys, "eval", "study", "--dataset", str(tmp_path), "-o", str(tmp_path / "s"), "--rq2",
                        "--sizes", "2K,5K")
