@@ -56,10 +56,10 @@ class DDPG:
         self.actor_target = mlp(obs_dim + goal_dim, action_dim, cfg.hidden)
         self.critic_target = mlp(obs_dim + goal_dim + action_dim, 1, cfg.hidden)
         self.actor_target.load_state_dict(self.actor.state_dict())
+        self.critic_target.load_state_dict(self.critic.state_dict())
         self.actor_average = copy.deepcopy(self.actor) if cfg.policy_average else self.actor
         """The actor to evaluate and deploy: its average over recent updates smooths their churn."""
         self._averaged = 0
-        self.critic_target.load_state_dict(self.critic.state_dict())
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
 
