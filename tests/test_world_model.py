@@ -102,26 +102,75 @@ def _untrained_generator():
     return G, torch.rand(2, 3, 32, 32) * 2 - 1, torch.zeros(2, 6), torch.zeros(2, 4)
 
 
-def test_generator_starts_as_no_motion_and_its_homography_moves_the_frame() -> None:
+def test_generator_starts_as_no_motion_and_its_camera_moves_the_frame() -> None:
     import torch
 
     G, image, state, action = _untrained_generator()
     with torch.no_grad():
         next_image, _, flow = G.predict_with_flow(image, state, action)
         assert torch.allclose(next_image, image, atol=1e-5) and flow.abs().max() < 1e-6
-        G.camera_head[-1].bias[2] = 2 * 2 / 32  # x translation of 2 pixels, in grid units
+        # A sideways move at a constant inverse depth shifts every pixel alike: rho * f * T grid units.
+        G.to_flow_and_depth.weight[2] = 0.0
+        G.to_flow_and_depth.bias[2] = 1.0
+        rho, f = float(torch.nn.functional.softplus(torch.tensor(1.0))), float(G.log_focal.exp()[0])
+        G.camera_head[-1].bias[3] = 2 / 16 / (rho * f)  # 2 pixels of a 32-pixel frame
         _, _, flow = G.predict_with_flow(image, state, action)
     assert torch.allclose(flow[:, 0], torch.full_like(flow[:, 0], 2.0), atol=1e-4)
     assert flow[:, 1].abs().max() < 1e-4
-    # In bfloat16 the layers lose precision, but the warp stays float32: a slight zoom and a move of
-    # 1.3 pixels come out as in float32 (bfloat16 keeps 8 bits: 1.01 would become 1.0078).
+    # In bfloat16 the layers lose precision, but the warp stays float32: a slight turn and a move of
+    # 1.3 pixels come out as in float32 (bfloat16 keeps 8 bits).
     with torch.no_grad():
-        G.camera_head[-1].bias[0], G.camera_head[-1].bias[2] = 0.01, 1.3 * 2 / 32
+        G.camera_head[-1].bias[1], G.camera_head[-1].bias[3] = 0.01, 1.3 / 16 / (rho * f)
         _, _, flow = G.predict_with_flow(image, state, action)
         with torch.autocast("cpu", dtype=torch.bfloat16):
             warped, _, flow_bf16 = G.predict_with_flow(image, state, action)
     assert warped.dtype == torch.float32 and flow_bf16.dtype == torch.float32
     assert torch.allclose(flow_bf16, flow, atol=1e-4)
+
+
+def test_the_rigid_camera_is_a_pinhole_cameras_rotation_and_translation() -> None:
+    import torch
+
+    from train.world_model import rigid_camera_motion
+
+    f = np.array([1.3, 1.7])
+    K, K_inv = np.diag([*f, 1.0]), np.diag([*(1 / f), 1.0])
+    w, T = np.array([0.05, -0.08, 0.1]), np.array([0.2, -0.1, 0.3])
+    angle, axis = np.linalg.norm(w), w / np.linalg.norm(w)
+    skew = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    R = np.eye(3) + np.sin(angle) * skew + (1 - np.cos(angle)) * skew @ skew  # Rodrigues
+    H, t = K @ R @ K_inv, K @ T
+    expected = np.concatenate([(H / H[2, 2] - np.eye(3)).ravel()[:8], t / H[2, 2]])
+    got = rigid_camera_motion(torch.tensor(np.concatenate([w, T])[None]), torch.tensor(f))
+    assert np.allclose(got.numpy()[0], expected, atol=1e-9)
+
+
+def test_the_free_flow_is_bounded_and_the_residual_paints_only_outside_the_frame() -> None:
+    """The camera and the depth carry the motion; the residual only fills what the warp brings in."""
+    import torch
+
+    G, image, state, action = _untrained_generator()
+    image = image * 0.4  # away from the clamp at +-1, so that a residual always shows
+    z = torch.zeros(len(image), G.arch.noise_dim)
+    with torch.no_grad():
+        G.to_flow_and_depth.bias[:2] = 5.0  # a huge free flow asked for...
+        _, _, flow = G.predict_with_flow(image, state, action, z)
+        assert flow.abs().max() <= G.arch.free_flow_limit + 1e-6  # ...comes out within its bound
+        G.to_flow_and_depth.bias[:2] = 0.0
+        G.to_image.bias[:] = 0.5  # a residual everywhere...
+        next_image, _, _ = G.predict_with_flow(image, state, action, z)
+        assert torch.equal(next_image, image)  # ...is not painted while nothing leaves the frame
+        G.camera_head[-1].bias[4] = 0.2  # move so that rows at one edge come from beyond the frame
+        warped, _, flow = G.predict_with_flow(image, state, action, z)
+    pixel = torch.arange(32, dtype=torch.float32) + 0.5
+    source = torch.stack([pixel[None, :] + flow[:, 0], pixel[:, None] + flow[:, 1]])  # where each pixel samples
+    outside = ((source < 0) | (source > 32)).any(0)
+    assert outside.any() and not outside.all()
+    with torch.no_grad():
+        G.to_image.bias[:] = 0.0
+        plain, _, _ = G.predict_with_flow(image, state, action, z)
+    changed = (warped - plain).abs().amax(1) > 1e-6
+    assert torch.equal(changed, outside)
 
 
 def test_camera_motion_is_a_pinhole_cameras_reprojection() -> None:
@@ -159,12 +208,12 @@ def test_generator_moves_near_pixels_more_than_far_ones_when_it_translates() -> 
     with torch.no_grad():
         _, _, flow = G.predict_with_flow(image, state, action)
         assert flow.abs().max() < 1e-6  # no translation yet: nothing moves whatever the depth
-        G.camera_head[-1].bias[8] = 0.1  # a sideways translation
+        G.camera_head[-1].bias[3] = 0.1  # a sideways translation
         G.to_flow_and_depth.weight[2] = 0.0
         G.to_flow_and_depth.bias[2] = 1.0
         _, _, flow = G.predict_with_flow(image, state, action)
-        inverse_depth = torch.nn.functional.softplus(torch.tensor(1.0))
-        assert torch.allclose(flow[:, 0], torch.full_like(flow[:, 0], float(inverse_depth * 0.1 * 16)), atol=1e-4)
+        inverse_depth, f = torch.nn.functional.softplus(torch.tensor(1.0)), G.log_focal.exp()[0]
+        assert torch.allclose(flow[:, 0], torch.full_like(flow[:, 0], float(inverse_depth * f * 0.1 * 16)), atol=1e-4)
         G.to_flow_and_depth.bias[2] = 3.0  # nearer everywhere: more motion
         _, _, nearer = G.predict_with_flow(image, state, action)
     assert (nearer[:, 0] > flow[:, 0] + 1.0).all()
@@ -180,12 +229,12 @@ def test_only_the_depth_of_the_camera_motion_comes_from_the_frame() -> None:
     assert not torch.equal(image, other)
     with torch.no_grad():
         G.camera_head[-1].weight.normal_(0, 0.05)
-        G.camera_head[-1].weight[8:] = 0.0  # rotation only: no translation
-        G.camera_head[-1].bias[8:] = 0.0
+        G.camera_head[-1].weight[3:] = 0.0  # rotation only: no translation
+        G.camera_head[-1].bias[3:] = 0.0
         _, _, flow = G.predict_with_flow(image, state, action)
         _, _, other_flow = G.predict_with_flow(other, state, action)
         assert flow.abs().mean() > 0.1 and torch.allclose(flow, other_flow, atol=1e-5)
-        G.camera_head[-1].bias[8] = 0.1  # a sideways translation: now the depth of each frame counts
+        G.camera_head[-1].bias[3] = 0.1  # a sideways translation: now the depth of each frame counts
         _, _, flow = G.predict_with_flow(image, state, action)
         _, _, other_flow = G.predict_with_flow(other, state, action)
     assert (flow - other_flow).abs().mean() > 1e-3
@@ -306,7 +355,7 @@ def test_checkpoint_round_trip_and_damage(gan_run: Path, quad_dataset: Path, tmp
         WorldModel.load(tmp_path / "copy.safetensors")
     sidecar["architecture"]["width"], sidecar["format_version"] = 16, 1
     (tmp_path / "copy.json").write_text(json.dumps(sidecar))
-    with pytest.raises(BadInputError, match="format 1; this version of mghdata reads format 5"):
+    with pytest.raises(BadInputError, match="format 1; this version of mghdata reads format 6"):
         WorldModel.load(tmp_path / "copy.safetensors")
     with pytest.raises(BadInputError, match="no world-model checkpoint"):
         WorldModel.load(tmp_path / "nothing")

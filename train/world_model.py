@@ -39,9 +39,11 @@ from torch.nn.utils import spectral_norm
 from mghdata.errors import BadInputError
 from mghdata.target import TargetDetector, goal_reached
 
-FORMAT_VERSION = 5
-"""5: the camera's motion read off the condition alone (4: off the bottleneck too; 3: a free parallax flow instead
-of the inverse depth; 2: one first-layer convolution of frames and condition; 1: no homography head)."""
+FORMAT_VERSION = 6
+"""6: a rigid camera (rotation, translation, learned focal lengths), a bounded free flow and the residual only
+outside the frame (5: a free homography and translation read off the condition alone; 4: off the bottleneck too;
+3: a free parallax flow instead of the inverse depth; 2: one first-layer convolution of frames and condition;
+1: no homography head)."""
 
 
 @dataclass(frozen=True)
@@ -59,6 +61,9 @@ class Architecture:
     ``--no-previous-action``; off here, a bare generator has the paper's inputs)."""
     disc_width: int = 16
     """The same for the discriminator: it runs on three batches a step, so it is kept lean."""
+    free_flow_limit: float = 0.5
+    """Largest free flow on top of the camera's motion, pixels (tanh-bounded): the camera and the depth must
+    explain the motion, the free flow only touches it up."""
 
 
 def _identity_grid(image: torch.Tensor) -> torch.Tensor:
@@ -81,6 +86,20 @@ def _camera_motion(params: torch.Tensor, inverse_depth: torch.Tensor, grid: torc
     mapped = points @ h.transpose(1, 2) + inverse_depth.flatten(1)[..., None] * params[:, None, 8:]
     depth = mapped[..., 2:].clamp(min=0.1)  # a homography folding the frame over is not a camera motion
     return (mapped[..., :2] / depth).view_as(grid)
+
+
+def rigid_camera_motion(motion: torch.Tensor, focal: torch.Tensor) -> torch.Tensor:
+    """``_camera_motion``'s homography and translation of a pinhole camera with focal lengths ``focal`` (2,)
+    in grid units that turns by the rotation vector ``motion[:, :3]`` (radians) and moves by ``motion[:, 3:]``
+    (camera axes, in units of the inverse depth): ``H = K R K^-1``, ``t = K T``, scaled so that H[2, 2] = 1."""
+    w = motion[:, :3]
+    zero = torch.zeros_like(w[:, 0])
+    skew = torch.stack([zero, -w[:, 2], w[:, 1], w[:, 2], zero, -w[:, 0], -w[:, 1], w[:, 0], zero], 1).view(-1, 3, 3)
+    K = torch.diag(torch.cat([focal, focal.new_ones(1)]))
+    H = K @ torch.linalg.matrix_exp(skew) @ torch.linalg.inv(K)
+    scale = H[:, 2, 2:3]
+    eye = torch.eye(3, dtype=motion.dtype, device=motion.device)
+    return torch.cat([(H / scale[..., None] - eye).flatten(1)[:, :8], (motion[:, 3:] @ K.T) / scale], 1)
 
 
 def _cond_map(cond: torch.Tensor, size: int) -> torch.Tensor:
@@ -144,17 +163,20 @@ class Generator(nn.Module):
         nn.init.zeros_(self.to_flow_and_depth.bias.data[:2])
         cells = (arch.image_size // 16) ** 2  # the bottleneck is image_size / 16 on a side
         self.state_head = nn.Sequential(nn.Linear(4 * w * cells + c, 128), nn.ReLU(), nn.Linear(128, arch.state_dim))
-        # The camera's own motion: a homography (its rotation) and a translation whose parallax the
-        # inverse depth scales (``_camera_motion``; 8K samples, 20 epochs, MSE model: homography error
-        # 0.223 -> 0.210 against a free flow field for the parallax). It is read off the condition
-        # alone: the airframe's motion over a step follows from its velocity, acceleration (hence
-        # tilt) and commands, and only the depth needs the frame. Given the frame's features as well
-        # the head fits the training pairs' motions instead (same data: 0.195 -> 0.187, and 0.159
-        # with the previous action). It starts as "nothing moves".
+        # The camera's own motion: a rigid camera's rotation (3) and translation (3), whose parallax the
+        # inverse depth scales (``rigid_camera_motion``, ``_camera_motion``). It is read off the condition
+        # alone: the airframe's motion over a step follows from its velocity, acceleration (hence tilt)
+        # and commands (bench/bench_camera_motion.py: to ~0.12 px on held-out flights), and only the depth
+        # needs the frame. Given the frame's features as well the head fits the training pairs' motions
+        # instead (8K samples, 20 epochs, MSE model: 0.195 -> 0.187, and 0.159 with the previous action).
+        # Six numbers, not a free homography's eight and a translation: with the bounded free flow, the
+        # GAN's homography error 0.159 -> 0.153 on the same held-out pairs. It starts as "nothing moves".
         self.camera_head = nn.Sequential(nn.Linear(c, 128), nn.ReLU(), nn.Linear(128, 128), nn.ReLU(),
-                                         nn.Linear(128, 11))
+                                         nn.Linear(128, 6))
         nn.init.zeros_(self.camera_head[-1].weight)
         nn.init.zeros_(self.camera_head[-1].bias)
+        # Focal lengths in grid units (x, y), learned: 1.5 is about the Tello's field of view.
+        self.log_focal = nn.Parameter(torch.full((2,), float(np.log(1.5))))
 
     def forward(self, image: torch.Tensor, state: torch.Tensor, action: torch.Tensor,
                 z: torch.Tensor | None = None, previous_action: torch.Tensor | None = None
@@ -197,9 +219,16 @@ class Generator(nn.Module):
             identity = _identity_grid(image)
             maps = F.interpolate(maps.float(), size=image.shape[-2:], mode="bilinear", align_corners=False)
             free_flow, inverse_depth = maps[:, :2].permute(0, 2, 3, 1), F.softplus(maps[:, 2])
-            grid = _camera_motion(self.camera_head(cond.float()), inverse_depth, identity) + free_flow
+            limit = 2 * self.arch.free_flow_limit / image.shape[-1]  # pixels -> grid units
+            free_flow = limit * torch.tanh(free_flow / limit)
+            motion = rigid_camera_motion(self.camera_head(cond.float()), self.log_focal.exp())
+            grid = _camera_motion(motion, inverse_depth, identity) + free_flow
             flow = (grid - identity).permute(0, 3, 1, 2)
             warped = F.grid_sample(image, grid, mode="bilinear", padding_mode="border", align_corners=False)
+            # The residual paints only what the warp brings in from outside the frame: inside, its
+            # corrections (pixel-loss blur) move SIFT's keypoints (the 8K GAN warped by the pair's own
+            # optical flow: homography error 0.069, with its residual on top 0.103).
+            residual = residual.float() * (grid.detach().abs() > 1).any(-1)[:, None]
             next_image = torch.clamp(warped + residual.float(), -1.0, 1.0)
             next_state = state + self.state_head(summary)
         pixels = torch.tensor([image.shape[-1] / 2, image.shape[-2] / 2], device=flow.device)
