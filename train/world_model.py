@@ -1,24 +1,23 @@
 """The world model: a conditional generator of next frames and states, and its discriminator.
 
-``G(image_t, state_t, action_t, z) -> (image_t+1, state_t+1)`` is a small U-Net:
-the condition (normalised state and action) is broadcast as extra channels of the
-first layer (``ConditionedConv``) and again at the 4x4 bottleneck, so every layer
-sees the action. Its output is a
-flow field that warps the current frame plus a residual for what the warp cannot
-show: the camera moving through a textured room makes the next frame mostly the
-current one, moved, and a warp keeps its edges sharp where synthesising pixels
-blurs them (on 2K samples, 4 epochs: homography error 0.64 against 0.84 for
-synthesised pixels). The warp is the camera's own motion, a homography (its
-rotation) and a translation whose parallax a per-pixel inverse depth read off the
-frame scales, as a pinhole camera sees it, plus a small free flow on top. The motion
-itself comes from the condition alone (the airframe's state and commands decide it);
-only the depth needs the frame. Training
-regresses it on the logged pair's optical flow (``train/motion.py``). The state head predicts the change
-of state. ``D(s_t, a_t, s_t+1)`` sees both frames, both states and the action,
-with spectral normalisation on every layer (the paper's Figure 1). About 1.05 M
-generator and 0.1 M discriminator parameters, and no convolution at full
-resolution: ~190 GAN training samples/s on two CPU cores in float32, ~280 in
-bfloat16 (the default where the CPU has it, see ``train/gan.py``).
+``G(image_t, state_t, action_t, z) -> (image_t+1, state_t+1)`` is a small U-Net: the
+condition (normalised state and action) is broadcast as extra channels of the first
+layer (``ConditionedConv``) and again at the 4x4 bottleneck, so every layer sees the
+action. Its output is a flow field that warps the current frame plus a residual for what
+the warp brings in from outside the frame: the camera moving through a textured room
+makes the next frame mostly the current one, moved, and a warp keeps its edges sharp
+where synthesising pixels blurs them (on 2K samples, 4 epochs: homography error 0.64
+against 0.84 for synthesised pixels). The warp is the camera's own motion, a rigid
+camera's rotation and translation whose parallax a per-pixel inverse depth read off the
+frame scales, as a pinhole camera sees it, plus a free flow of at most half a pixel on
+top. The motion itself comes from the condition alone (the airframe's state and commands
+decide it); only the depth needs the frame. Training regresses it on the logged pair's
+optical flow (``train/motion.py``). The state head predicts the change of state.
+``D(s_t, a_t, s_t+1)`` sees both frames, both states and the action, with spectral
+normalisation on every layer (the paper's Figure 1). About 1.05 M generator and 0.1 M
+discriminator parameters, and no convolution at full resolution: ~190 GAN training
+samples/s on two CPU cores in float32, ~280 in bfloat16 (the default where the CPU has
+it, see ``train/gan.py``).
 
 A :class:`WorldModel` bundles the generator with its normaliser statistics and
 labels what it predicts with the same detector and success rule as the logs.
