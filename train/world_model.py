@@ -228,7 +228,7 @@ class Generator(nn.Module):
             # corrections (pixel-loss blur) move SIFT's keypoints (the 8K GAN warped by the pair's own
             # optical flow: homography error 0.069, with its residual on top 0.103).
             residual = residual.float() * (grid.detach().abs() > 1).any(-1)[:, None]
-            next_image = torch.clamp(warped + residual.float(), -1.0, 1.0)
+            next_image = torch.clamp(warped + residual, -1.0, 1.0)
             next_state = state + self.state_head(summary)
         pixels = torch.tensor([image.shape[-1] / 2, image.shape[-2] / 2], device=flow.device)
         return next_image, next_state, flow * pixels[None, :, None, None]
