@@ -70,9 +70,10 @@ def main() -> None:
     with torch.no_grad():
         residual = net(torch.as_tensor((x - x_mean) / x_std)).numpy() * y_std + y_mean - y
     rows = []
-    parts = (("motion itself", y), ("training episodes", residual[~test]), ("held-out episodes", residual[test]))
-    for name, part in parts:
-        rms = np.sqrt((part ** 2).mean(0)) if name != "motion itself" else part.std(0)
+    deviations = (("motion itself", y - y.mean(0)), ("training episodes", residual[~test]),
+                  ("held-out episodes", residual[test]))
+    for name, part in deviations:
+        rms = np.sqrt((part ** 2).mean(0))
         rows.append({"rms of": name, "roll_px": float(FOCAL_PX * rms[0]), "pitch_px": float(FOCAL_PX * rms[1]),
                      "yaw_px": float(FOCAL_PX * rms[2]), "forward_px_at_1m": float(FOCAL_PX * rms[3]),
                      "left_px_at_1m": float(FOCAL_PX * rms[4]), "up_px_at_1m": float(FOCAL_PX * rms[5]),
