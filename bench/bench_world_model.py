@@ -22,7 +22,7 @@ import torch
 from _common import report
 from eval.homography import HomographyScorer
 from mghdata.sim.room import CameraSpec, RoomRenderer, rotation_from_rpy
-from train.gan import GanConfig, gan_update
+from train.gan import GanConfig, gan_update, generator_optimiser
 from train.motion import OpticalFlow
 from train.world_model import Discriminator, Generator, images_to_tensor
 
@@ -32,12 +32,12 @@ def training_rate(model: str, precision: str, batch: int = 64, seconds: float = 
     cfg = GanConfig(dataset="-", output="-", model=model, precision=precision)
     arch = cfg.architecture()  # as `train gan` builds it
     G, D = Generator(arch), Discriminator(arch)
-    opt_g, opt_d = torch.optim.Adam(G.parameters(), 2e-4), torch.optim.Adam(D.parameters(), 2e-4)
+    opt_g, opt_d = generator_optimiser(G, cfg), torch.optim.Adam(D.parameters(), 2e-4)
     frames = np.random.default_rng(0).integers(0, 256, (2, batch, 64, 64, 3), dtype=np.uint8)
     b = {"image": images_to_tensor(frames[0]), "next_image": images_to_tensor(frames[1]),  # as training lays them out
          "state": torch.randn(batch, 6), "next_state": torch.randn(batch, 6), "action": torch.rand(batch, 4),
          "previous_action": torch.rand(batch, 4),
-         "flow": torch.randn(batch, 2, 64, 64)}
+         "flow": torch.randn(batch, 2, 64, 64), "flow_trusted": torch.ones(batch, 64, 64)}
     gan_update(cfg, G, D, opt_g, opt_d, b)
     start, steps = time.perf_counter(), 0
     while time.perf_counter() - start < seconds:  # by time, not steps: this VM's speed drifts by the minute
@@ -62,7 +62,7 @@ def room_frames(n: int) -> np.ndarray:
 def flow_rate(workers: int, n: int = 200) -> dict:
     frames = room_frames(2 * n)
     start = time.perf_counter()
-    OpticalFlow(workers)(frames[:n], frames[n:])
+    OpticalFlow(workers).with_confidence(frames[:n], frames[n:])  # as training computes them
     return {"what": f"flow targets 64x64, {workers} thread(s)", "per_s": n / (time.perf_counter() - start),
             "paper_20x10K_min": float("nan")}
 

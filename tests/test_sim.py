@@ -48,6 +48,31 @@ def test_small_render_matches_a_resized_large_render() -> None:
     assert np.abs(cv2.GaussianBlur(small, (5, 5), 1.5) - cv2.GaussianBlur(large.astype(float), (5, 5), 1.5)).mean() < 12
 
 
+def test_depth_and_true_flow_of_a_sideways_step_facing_the_far_wall() -> None:
+    camera, level = CameraSpec(64, 64), rotation_from_rpy(0.0, 0.0, 0.0)
+    position = np.array([1.0, 0.0, 1.2])
+    depth = RENDERER.depth(camera, position, level)
+    assert depth[28:36, 28:36] == pytest.approx(RENDERER.spec.length - 1.0)  # the far wall, straight ahead
+    # 0.1 m to the left: the wall's content moves right by fx * 0.1 / depth in the later frame
+    flow = RENDERER.backward_flow(camera, (position, level), (position + [0, 0.1, 0], level))
+    fx = camera.intrinsics()[0, 0]
+    assert flow[0, 28:36, 28:36] == pytest.approx(-fx * 0.1 / 4.0)
+    assert np.abs(flow[1, 28:36, 28:36]).max() < 1e-5  # float32 rays
+
+
+def test_true_flow_warps_a_frame_onto_the_next() -> None:
+    camera = CameraSpec(64, 64)
+    now = (np.array([1.5, 0.3, 1.1]), rotation_from_rpy(0.05, -0.04, 0.2))
+    after = (np.array([1.62, 0.25, 1.14]), rotation_from_rpy(0.02, 0.03, 0.23))
+    current, later = RENDERER.render(camera, *now), RENDERER.render(camera, *after).astype(float)
+    flow = RENDERER.backward_flow(camera, now, after)
+    assert np.hypot(*flow).mean() > 2  # a motion of pixels, not a rounding
+    ys, xs = np.mgrid[0:64, 0:64].astype(np.float32)
+    warped = cv2.remap(current, xs + flow[0].astype(np.float32), ys + flow[1].astype(np.float32), cv2.INTER_LINEAR)
+    inside = (slice(6, -6), slice(6, -6))
+    assert np.abs(warped - later)[inside].mean() < 0.25 * np.abs(current.astype(float) - later)[inside].mean()
+
+
 @pytest.mark.parametrize("size", [(64, 64), (320, 240), (960, 720)])
 @pytest.mark.parametrize("distance", [0.72, 1.2, 2.5])
 def test_detector_agrees_with_projected_target(size: tuple[int, int], distance: float) -> None:

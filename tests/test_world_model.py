@@ -94,6 +94,26 @@ def test_optical_flow_targets_show_the_logged_motion() -> None:
     assert np.allclose(np.median(shifted[:, :, 8:-8, 8:-8], axis=(2, 3)), [-2, 0], atol=0.25)
 
 
+def test_trusted_flow_targets_match_the_true_flow() -> None:
+    rng = np.random.default_rng(1)
+    current, after, true = [], [], []
+    for _ in range(12):
+        p = np.array([rng.uniform(0.5, 3.5), rng.uniform(-1, 1), rng.uniform(0.6, 1.9)])
+        tilt = rng.uniform(-0.1, 0.1, 3)
+        now = (p, rotation_from_rpy(*tilt))
+        later = (p + rng.uniform(-0.1, 0.1, 3), rotation_from_rpy(*(tilt + rng.uniform(-0.05, 0.05, 3))))
+        current.append(RENDERER.render(CAMERA, *now))
+        after.append(RENDERER.render(CAMERA, *later))
+        true.append(RENDERER.backward_flow(CAMERA, now, later))
+    flow, trusted = OpticalFlow().with_confidence(np.stack(current), np.stack(after))
+    assert trusted.shape == (12, 64, 64) and trusted.dtype == bool
+    error = np.hypot(*(flow - np.stack(true)).transpose(1, 0, 2, 3))[:, 6:-6, 6:-6]
+    inner = trusted[:, 6:-6, 6:-6]
+    assert inner.mean() > 0.9
+    assert error[inner].mean() < 0.15  # pixels, against motions of about 2 px
+    assert error[~inner].mean() > 2 * error[inner].mean()  # the check rejects the wrong pixels
+
+
 def _untrained_generator():
     """A fresh 32x32 generator in eval mode with two random frames and zero states and actions."""
     import torch
@@ -289,7 +309,7 @@ def test_bf16_and_fp32_updates_agree() -> None:
          "next_image": torch.rand(8, 3, 32, 32, generator=gen) * 2 - 1,
          "state": torch.randn(8, 6, generator=gen), "next_state": torch.randn(8, 6, generator=gen),
          "action": torch.rand(8, 4, generator=gen), "previous_action": torch.rand(8, 4, generator=gen),
-         "flow": torch.randn(8, 2, 32, 32, generator=gen)}
+         "flow": torch.randn(8, 2, 32, 32, generator=gen), "flow_trusted": torch.rand(8, 32, 32, generator=gen) < 0.9}
     losses = {}
     for precision in ("fp32", "bf16"):
         torch.manual_seed(0)

@@ -58,6 +58,11 @@ class GanConfig:
     """Fraction of the run after which the learning rate falls linearly to zero at its end (pix2pix's
     schedule; 8K samples, 20 epochs: homography error 0.012-0.014 lower than a constant rate for the
     MSE model, 0.005-0.012 for the GAN); 1 keeps it constant."""
+    camera_lr_scale: float = 5.0
+    """The camera head's learning rate (and its focal lengths') over ``lr``. Rotation and translation
+    explain a pair's flow almost equally well through a wrong depth, so at ``lr`` the head settles on a
+    pitch 20 % short of the true one and the depth and free flow make up for it (8K samples, 20 epochs:
+    refitting the head alone afterwards lowers the MSE model's warp error from 0.149 to 0.105)."""
     recon_weight: float = 100.0
     """Weight of the regression term against the adversarial one (pix2pix uses 100)."""
     state_weight: float = 1.0
@@ -123,7 +128,16 @@ def learning_rate(cfg: GanConfig, progress: float) -> float:
 def _set_lr(optimisers: tuple[torch.optim.Optimizer, ...], lr: float) -> None:
     for optimiser in optimisers:
         for group in optimiser.param_groups:
-            group["lr"] = lr
+            group["lr"] = lr * group.get("lr_scale", 1.0)
+
+
+def generator_optimiser(G: Generator, cfg: GanConfig) -> torch.optim.Adam:
+    """Adam for the generator, its camera head (and focal lengths) at ``cfg.camera_lr_scale`` times the rate."""
+    camera = [*G.camera_head.parameters(), G.log_focal]
+    chosen = {id(p) for p in camera}
+    rest = [p for p in G.parameters() if id(p) not in chosen]
+    return torch.optim.Adam([{"params": rest, "lr_scale": 1.0},
+                             {"params": camera, "lr_scale": cfg.camera_lr_scale}], lr=cfg.lr, betas=(0.5, 0.999))
 
 
 def split_episodes(data: Transitions, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -137,20 +151,21 @@ def split_episodes(data: Transitions, val_fraction: float, seed: int) -> tuple[n
 
 
 class _Batches:
-    """Transitions as normalised tensors, batch by batch, with the logged pairs' optical flow when ``flow``
-    (computed the first time a transition is drawn, then kept: ~3 ms a pair, 32 KB)."""
+    """Transitions as normalised tensors, batch by batch, with the logged pairs' optical flow and where it is
+    trusted when ``flow`` (computed the first time a transition is drawn, then kept: ~5 ms a pair, 36 KB)."""
 
     def __init__(self, data: Transitions, normaliser: Normaliser, device: torch.device, flow: bool = False) -> None:
         self.data, self.normaliser, self.device = data, normaliser, device
         self.optical_flow = OpticalFlow() if flow else None
-        self._flows: dict[int, np.ndarray] = {}
+        self._flows: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
-    def _flow(self, rows: np.ndarray, b: dict[str, np.ndarray]) -> np.ndarray:
+    def _flow(self, rows: np.ndarray, b: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         missing = [k for k, row in enumerate(rows) if int(row) not in self._flows]
         if missing:
-            for k, f in zip(missing, self.optical_flow(b["image"][missing], b["next_image"][missing])):
-                self._flows[int(rows[k])] = f
-        return np.stack([self._flows[int(row)] for row in rows])
+            flows, trusted = self.optical_flow.with_confidence(b["image"][missing], b["next_image"][missing])
+            for k, f, t in zip(missing, flows, trusted):
+                self._flows[int(rows[k])] = f, t
+        return tuple(np.stack(parts) for parts in zip(*(self._flows[int(row)] for row in rows)))
 
     def __call__(self, rows: np.ndarray) -> dict[str, torch.Tensor]:
         b = self.data.batch(rows)
@@ -159,7 +174,8 @@ class _Batches:
              "next_state": torch.from_numpy(self.normaliser.encode(b["next_state"])),
              "action": torch.from_numpy(b["action"]), "previous_action": torch.from_numpy(b["previous_action"])}
         if self.optical_flow is not None:
-            t["flow"] = torch.from_numpy(self._flow(rows, b))
+            flow, trusted = self._flow(rows, b)
+            t["flow"], t["flow_trusted"] = torch.from_numpy(flow), torch.from_numpy(trusted)
         return {k: v.float().to(self.device) for k, v in t.items()}
 
 
@@ -194,7 +210,7 @@ def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progres
     arch = cfg.architecture(image_size=size, action_dim=data.actions.shape[1])
     normaliser = Normaliser.fit(data.states[data.index[train_rows]])
     G, D = Generator(arch).to(device), Discriminator(arch).to(device)
-    opt_g = torch.optim.Adam(G.parameters(), lr=cfg.lr, betas=(0.5, 0.999))
+    opt_g = generator_optimiser(G, cfg)
     opt_d = torch.optim.Adam(D.parameters(), lr=cfg.lr, betas=(0.5, 0.999))
     start_epoch = 0
     if resume:
@@ -300,7 +316,8 @@ def gan_update(cfg: GanConfig, G: Generator, D: Discriminator, opt_g: torch.opti
     state = F.mse_loss(fake_state, b["next_state"])
     g_loss = adversarial + cfg.recon_weight * recon + cfg.state_weight * state
     if "flow" in b:
-        flow_loss = F.smooth_l1_loss(flow, b["flow"])
+        per_pixel = F.smooth_l1_loss(flow, b["flow"], reduction="none").mean(1)
+        flow_loss = (per_pixel * b["flow_trusted"]).sum() / b["flow_trusted"].sum().clamp(min=1)
         g_loss = g_loss + cfg.flow_weight * flow_loss
         out["flow"] = flow_loss.item()
     opt_g.zero_grad(set_to_none=True)
@@ -338,7 +355,7 @@ class OnlineGan:
             self.model = model
             self.D = Discriminator(model.arch).to(model.device)
             self.D.load_state_dict(state["discriminator"])
-            self.opt_g = torch.optim.Adam(model.generator.parameters(), lr=self.cfg.lr, betas=(0.5, 0.999))
+            self.opt_g = generator_optimiser(model.generator, self.cfg)
             self.opt_d = torch.optim.Adam(self.D.parameters(), lr=self.cfg.lr, betas=(0.5, 0.999))
             self.opt_g.load_state_dict(state["opt_g"])
             self.opt_d.load_state_dict(state["opt_d"])

@@ -4,11 +4,20 @@ A warp-based generator learns its flow only through the pixel loss, and on the
 QuadRoom's fine texture that loss has a useful slope only within about a pixel of
 the right motion, so the flow learns slowly (20 epochs of 8K samples: homography
 error 0.30). The logged pair ``s_t -> s_t+1`` already shows the motion: DIS
-optical flow (OpenCV, ~3 ms a 64x64 pair) gives it per pixel, and warping
-``s_t`` by it scores 0.07 on the homography metric. Regressing the generator's
-flow on it gives the motion a direct target; the pixel loss still paints what a
-warp cannot show. The flow is only a training target: the model predicts it from
-``(s_t, a_t)`` alone.
+optical flow (OpenCV, ~2 ms a 64x64 pair) gives it per pixel. Regressing the
+generator's flow on it gives the motion a direct target; the pixel loss still
+paints what a warp cannot show. The flow is only a training target: the model
+predicts it from ``(s_t, a_t)`` alone.
+
+The target has to be right where it is used, not only on keypoints. Against the
+true flow of simulator flights (log poses ray cast through the room; 758 held-out
+pairs of the RQ3 recording, true motion 3.1 px on average), DIS's fast preset
+recovers only 0.87 / 0.70 of the mean horizontal / vertical motion (mean error
+0.48 px inside the frame): its textureless and occluded pixels pull the field
+towards zero, and a model regressing it learns too little motion. The medium
+preset without mean normalisation recovers 0.95 / 0.88, and keeping only the
+pixels whose forward and backward flows agree within 0.5 px (92 % of them)
+leaves 0.997 / 0.980 and a mean error of 0.11 px (``with_confidence``).
 """
 
 from __future__ import annotations
@@ -27,14 +36,18 @@ class OpticalFlow:
     Computed on ``workers`` threads (OpenCV releases the GIL), one DIS instance per thread.
     """
 
+    consistency_px: float = 0.5
+    """Largest disagreement of the forward and backward flows at a pixel ``with_confidence`` trusts."""
+
     def __init__(self, workers: int = 2) -> None:
         self.workers = max(1, workers)
         self._local = threading.local()
 
     def _dis(self) -> cv2.DISOpticalFlow:
         if not hasattr(self._local, "dis"):
-            dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST)
+            dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
             dis.setFinestScale(0)  # full resolution: at 64x64 the coarser default misses half the motion
+            dis.setUseMeanNormalization(False)  # the frames' brightness does not change between steps
             self._local.dis = dis
         return self._local.dis
 
@@ -46,6 +59,21 @@ class OpticalFlow:
                              cv2.cvtColor(current[i], cv2.COLOR_RGB2GRAY), None) for i in rows]
 
         return np.stack(map_in_threads(run, len(current), self.workers)).transpose(0, 3, 1, 2).astype(np.float32)
+
+    def with_confidence(self, current: np.ndarray, next_: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The backward flow and, per pixel, whether the forward flow leads back to it (N, H, W) bool.
+
+        A pixel is trusted when ``backward(x) + forward(x + backward(x))`` is within ``consistency_px``:
+        textureless, occluded and out-of-frame pixels fail the check.
+        """
+        backward, forward = self(current, next_), self(next_, current)
+        h, w = backward.shape[-2:]
+        ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+        trusted = np.empty((len(backward), h, w), bool)
+        for i, (b, f) in enumerate(zip(backward, forward)):
+            back = [cv2.remap(c, xs + b[0], ys + b[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE) for c in f]
+            trusted[i] = np.hypot(b[0] + back[0], b[1] + back[1]) < self.consistency_px
+        return backward, trusted
 
 
 def warp(current: np.ndarray, flow: np.ndarray) -> np.ndarray:

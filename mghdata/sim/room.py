@@ -231,6 +231,33 @@ class RoomRenderer:
                 self._cols = np.arange(camera.width * camera.height)
         return self._ray_cache[camera]
 
+    def _exit_distances(self, rays: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Ray parameter at which each ray (3, N) from ``p`` (3, 1) leaves the box through each axis' planes."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inverse = 1.0 / rays
+            # From inside the box each axis has one exit plane ahead: the larger of the two t.
+            return np.maximum((self._box_hi - p) * inverse, (self._box_lo - p) * inverse)
+
+    def depth(self, camera: CameraSpec, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+        """The room's depth at every pixel centre (H, W), metres along the optical axis: the ground truth
+        that a frame's parallax shows (the target is a texture on the wall, so it has the wall's depth)."""
+        rays = rotation.astype(np.float64) @ self._rays(camera)  # optical z = 1: the ray parameter is the depth
+        t_axis = self._exit_distances(rays, np.asarray(position, np.float64)[:, None])
+        return t_axis.min(axis=0).reshape(camera.height, camera.width)
+
+    def backward_flow(self, camera: CameraSpec, now: tuple[np.ndarray, np.ndarray],
+                      after: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+        """The true optical flow (2, H, W), pixels, of the camera moving from pose ``now`` to pose ``after``
+        (each ``(position, world-from-body rotation)``), as ``next(x) = current(x + flow(x))``: where each
+        pixel of the later frame was in the earlier one."""
+        (p0, r0), (p1, r1) = now, after
+        rays = r1 @ self._rays(camera)
+        world = np.asarray(p1, float)[:, None] + self.depth(camera, p1, r1).reshape(1, -1) * rays
+        optical = self._world_to_optical(r0) @ (world - np.asarray(p0, float)[:, None])
+        pixels = (camera.intrinsics() @ optical)[:2] / optical[2]
+        u, v = np.meshgrid(np.arange(camera.width) + 0.5, np.arange(camera.height) + 0.5)
+        return (pixels - np.stack([u.ravel(), v.ravel()])).reshape(2, camera.height, camera.width)
+
     def _raycast(self, camera: CameraSpec, position: np.ndarray, rotation: np.ndarray, level: int) -> np.ndarray:
         # Written for numpy's per-call overhead at 4096 pixels: only 1-D gathers (np.take on
         # flat arrays), no argmin over a short axis, no (N, k) fancy indexing.
@@ -239,10 +266,7 @@ class RoomRenderer:
         rays = rotation.astype(np.float32) @ self._rays(camera)  # (3, N) world directions
         n = rays.shape[1]
         p = position.astype(np.float32)[:, None]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inverse = 1.0 / rays
-            # From inside the box each axis has one exit plane ahead: the larger of the two t.
-            t_axis = np.maximum((self._box_hi - p) * inverse, (self._box_lo - p) * inverse)
+        t_axis = self._exit_distances(rays, p)
         x_or_y = t_axis[1] < t_axis[0]
         axis = np.where(t_axis[2] < np.minimum(t_axis[0], t_axis[1]), 2, x_or_y).astype(np.intp)
         cols = self._cols[:n]
