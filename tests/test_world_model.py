@@ -471,6 +471,7 @@ def test_online_updates_of_a_decayed_run_learn_at_the_full_rate(quad_dataset: Pa
     model = WorldModel.load(tmp_path / "run")
     online = OnlineGan(tmp_path / "run", model)
     assert online.opt_g.param_groups[0]["lr"] == online.opt_d.param_groups[0]["lr"] == cfg.lr
+    assert online.opt_g.param_groups[1]["lr"] == cfg.lr * cfg.camera_lr_scale  # the camera head's own rate
     before = [p.detach().clone() for p in model.generator.parameters()]
     online.update(load_transitions(quad_dataset), np.arange(16))
     assert any(not torch.equal(a, b) for a, b in zip(before, model.generator.parameters()))
@@ -484,6 +485,9 @@ def test_resume_continues_the_run(quad_dataset: Path, tmp_path: Path) -> None:
     train(cfg, resume=True, progress=False)
     rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     assert [r["epoch"] for r in rows] == [1, 2]
+    cfg.epochs, cfg.camera_lr_scale = 3, 1.0  # one parameter group where the checkpoint has two
+    with pytest.raises(BadInputError, match="cannot be resumed with this configuration"):
+        train(cfg, resume=True, progress=False)
 
 
 def test_cli_trains_and_reports(capsys: pytest.CaptureFixture, quad_dataset: Path, tmp_path: Path) -> None:

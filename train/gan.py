@@ -58,11 +58,11 @@ class GanConfig:
     """Fraction of the run after which the learning rate falls linearly to zero at its end (pix2pix's
     schedule; 8K samples, 20 epochs: homography error 0.012-0.014 lower than a constant rate for the
     MSE model, 0.005-0.012 for the GAN); 1 keeps it constant."""
-    camera_lr_scale: float = 5.0
-    """The camera head's learning rate (and its focal lengths') over ``lr``. Rotation and translation
-    explain a pair's flow almost equally well through a wrong depth, so at ``lr`` the head settles on a
-    pitch 20 % short of the true one and the depth and free flow make up for it (8K samples, 20 epochs:
-    refitting the head alone afterwards lowers the MSE model's warp error from 0.149 to 0.105)."""
+    camera_lr_scale: float = 20.0
+    """The camera head's learning rate (and its focal lengths') over ``lr``. Through a wrong depth, rotation
+    and translation explain a pair's flow almost equally well, so at ``lr`` the head settles early on a
+    pitch ~20 % short of the true one and the depth and free flow make up for it. 8K samples, 20 epochs,
+    758 held-out pairs, homography error at 1 / 5 / 20x: MSE 0.150 / 0.113 / 0.085, GAN 0.155 / 0.119 / 0.095."""
     recon_weight: float = 100.0
     """Weight of the regression term against the adversarial one (pix2pix uses 100)."""
     state_weight: float = 1.0
@@ -132,7 +132,10 @@ def _set_lr(optimisers: tuple[torch.optim.Optimizer, ...], lr: float) -> None:
 
 
 def generator_optimiser(G: Generator, cfg: GanConfig) -> torch.optim.Adam:
-    """Adam for the generator, its camera head (and focal lengths) at ``cfg.camera_lr_scale`` times the rate."""
+    """Adam for the generator, its camera head (and focal lengths) at ``cfg.camera_lr_scale`` times the rate
+    (at 1, one group over every parameter, as runs made before the option were trained)."""
+    if cfg.camera_lr_scale == 1:
+        return torch.optim.Adam(G.parameters(), lr=cfg.lr, betas=(0.5, 0.999))
     camera = [*G.camera_head.parameters(), G.log_focal]
     chosen = {id(p) for p in camera}
     rest = [p for p in G.parameters() if id(p) not in chosen]
@@ -214,11 +217,15 @@ def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progres
     opt_d = torch.optim.Adam(D.parameters(), lr=cfg.lr, betas=(0.5, 0.999))
     start_epoch = 0
     if resume:
-        state = torch.load(run / "checkpoints" / "trainer.pt", weights_only=True, map_location=device)
-        G.load_state_dict(state["generator"])
-        D.load_state_dict(state["discriminator"])
-        opt_g.load_state_dict(state["opt_g"])
-        opt_d.load_state_dict(state["opt_d"])
+        try:
+            state = torch.load(run / "checkpoints" / "trainer.pt", weights_only=True, map_location=device)
+            G.load_state_dict(state["generator"])
+            D.load_state_dict(state["discriminator"])
+            opt_g.load_state_dict(state["opt_g"])
+            opt_d.load_state_dict(state["opt_d"])
+        except (OSError, KeyError, ValueError, RuntimeError) as exc:
+            raise BadInputError("cannot be resumed with this configuration (its checkpoint: "
+                                f"{str(exc).splitlines()[0][:160]})", run) from None
         start_epoch = int(state["epoch"])
         rng = np.random.default_rng([cfg.seed, start_epoch])
     run.mkdir(parents=True, exist_ok=True)
@@ -349,7 +356,8 @@ class OnlineGan:
                                 "(pass a `train gan` run folder, or --gan-updates 0)", run)
         try:
             saved = yaml.safe_load((run / "config.yaml").read_text())
-            known = {k: saved[k] for k in GanConfig.__dataclass_fields__ if k in saved}
+            known = {"camera_lr_scale": 1.0,  # runs made before the option trained the camera head at lr
+                     **{k: saved[k] for k in GanConfig.__dataclass_fields__ if k in saved}}
             self.cfg = GanConfig(**known)
             state = torch.load(trainer, weights_only=True, map_location=model.device)
             self.model = model

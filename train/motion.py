@@ -10,14 +10,13 @@ paints what a warp cannot show. The flow is only a training target: the model
 predicts it from ``(s_t, a_t)`` alone.
 
 The target has to be right where it is used, not only on keypoints. Against the
-true flow of simulator flights (log poses ray cast through the room; 758 held-out
-pairs of the RQ3 recording, true motion 3.1 px on average), DIS's fast preset
-recovers only 0.87 / 0.70 of the mean horizontal / vertical motion (mean error
-0.48 px inside the frame): its textureless and occluded pixels pull the field
-towards zero, and a model regressing it learns too little motion. The medium
-preset without mean normalisation recovers 0.95 / 0.88, and keeping only the
-pixels whose forward and backward flows agree within 0.5 px (92 % of them)
-leaves 0.997 / 0.980 and a mean error of 0.11 px (``with_confidence``).
+true flow of simulator flights (``bench/bench_flow_targets.py``: log poses ray cast
+through the room, 800 pairs of the RQ3 recording), DIS's fast preset errs by 0.59 px
+on average and its slope on the truth is only 0.47 / 0.61 (horizontal / vertical):
+textureless and occluded pixels pull the field towards zero, and a model regressing
+it learns too little motion. The medium preset without mean normalisation errs by
+0.40 px (slope 0.63 / 0.72); keeping only the pixels whose forward and backward flows
+agree within 0.5 px (92 % of them, ``with_confidence``) leaves 0.12 px and 0.93 / 0.82.
 """
 
 from __future__ import annotations
