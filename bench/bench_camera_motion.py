@@ -22,6 +22,7 @@ from bench_motion_inputs import fit_mlp
 
 from _common import report
 from mghdata.log.reader import FlightLogReader
+from mghdata.log.schemas import TOPIC_ACTION, TOPIC_STATE
 from mghdata.sim.room import rotation_from_rpy
 
 FOCAL_PX = 48.0
@@ -32,23 +33,23 @@ def transitions(path: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Episode, condition (state, action, previous action) and true camera motion (rotation vector,
     translation in the body frame at t) of every logged step."""
     ticks: dict[tuple[int, int], dict] = {}
-    for message in FlightLogReader(path).messages(["/vehicle/state", "/pilot/action"]):
+    for message in FlightLogReader(path).messages([TOPIC_STATE, TOPIC_ACTION]):
         body = message.json()
         ticks.setdefault((body["episode"], body["step"]), {})[message.topic] = body
     episodes, conditions, motions = [], [], []
     for (episode, step), tick in sorted(ticks.items()):
         after, before = ticks.get((episode, step + 1), {}), ticks.get((episode, step - 1), {})
-        if "/pilot/action" not in tick or "/vehicle/state" not in after or "attitude" not in tick["/vehicle/state"]:
+        if TOPIC_ACTION not in tick or TOPIC_STATE not in after or "attitude" not in tick[TOPIC_STATE]:
             continue
-        now, then = tick["/vehicle/state"], after["/vehicle/state"]
+        now, then = tick[TOPIC_STATE], after[TOPIC_STATE]
         r0, r1 = rotation_from_rpy(*now["attitude"]), rotation_from_rpy(*then["attitude"])
         relative = r0.T @ r1
         rotation = 0.5 * np.array([relative[2, 1] - relative[1, 2], relative[0, 2] - relative[2, 0],
                                    relative[1, 0] - relative[0, 1]])
         translation = r0.T @ (np.asarray(then["position"]) - np.asarray(now["position"]))
-        previous = before.get("/pilot/action", {}).get("values", [0.0] * len(tick["/pilot/action"]["values"]))
+        previous = before.get(TOPIC_ACTION, {}).get("values", [0.0] * len(tick[TOPIC_ACTION]["values"]))
         episodes.append(episode)
-        conditions.append([*now["velocity"], *now["acceleration"], *tick["/pilot/action"]["values"], *previous])
+        conditions.append([*now["velocity"], *now["acceleration"], *tick[TOPIC_ACTION]["values"], *previous])
         motions.append([*rotation, *translation])
     if not conditions:
         raise SystemExit(f"error: {path}: no steps with a logged pose (a simulator recording is needed)")

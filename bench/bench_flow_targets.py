@@ -40,6 +40,11 @@ class PreviousTarget(OpticalFlow):
         return self._local.dis
 
 
+def dataset_frame(jpeg: bytes, camera: CameraSpec) -> np.ndarray:
+    """A logged frame as ``convert`` makes a dataset's frames."""
+    return cv2.resize(decode_image(jpeg), (camera.width, camera.height), interpolation=cv2.INTER_AREA)
+
+
 def logged_pairs(path: str, pairs: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``pairs`` consecutive (frame, next frame) pairs spread over the log, and their true flows."""
     ticks, latest = {}, None
@@ -57,13 +62,10 @@ def logged_pairs(path: str, pairs: int) -> tuple[np.ndarray, np.ndarray, np.ndar
     keys = [keys[i] for i in np.linspace(0, len(keys) - 1, min(pairs, len(keys))).astype(int)]
     renderer, camera = RoomRenderer(), CameraSpec(64, 64)
     current, after, flows = [], [], []
-    def frame(jpeg: bytes) -> np.ndarray:  # as ``convert`` makes a dataset's frames
-        return cv2.resize(decode_image(jpeg), (camera.width, camera.height), interpolation=cv2.INTER_AREA)
-
     for episode, step in keys:
         (jpeg_now, pose_now), (jpeg_after, pose_after) = ticks[episode, step], ticks[episode, step + 1]
-        current.append(frame(jpeg_now))
-        after.append(frame(jpeg_after))
+        current.append(dataset_frame(jpeg_now, camera))
+        after.append(dataset_frame(jpeg_after, camera))
         flows.append(renderer.backward_flow(camera, pose_now, pose_after))
     return np.stack(current), np.stack(after), np.stack(flows).astype(np.float32)
 

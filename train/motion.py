@@ -70,8 +70,9 @@ class OpticalFlow:
         ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
         trusted = np.empty((len(backward), h, w), bool)
         for i, (b, f) in enumerate(zip(backward, forward)):
-            back = [cv2.remap(c, xs + b[0], ys + b[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE) for c in f]
-            trusted[i] = np.hypot(b[0] + back[0], b[1] + back[1]) < self.consistency_px
+            back = cv2.remap(np.ascontiguousarray(f.transpose(1, 2, 0)), xs + b[0], ys + b[1], cv2.INTER_LINEAR,
+                             borderMode=cv2.BORDER_REPLICATE)  # the forward flow where each pixel came from
+            trusted[i] = np.hypot(b[0] + back[..., 0], b[1] + back[..., 1]) < self.consistency_px
         return backward, trusted
 
 
