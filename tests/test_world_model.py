@@ -14,7 +14,7 @@ from eval.homography import HomographyConfig, HomographyScorer, score_pair, summ
 from mghdata.errors import BadInputError
 from mghdata.sim.room import CameraSpec, RoomRenderer, rotation_from_rpy
 from mghdata.transitions import load_transitions
-from train.gan import GanConfig, gan_update, train
+from train.gan import GanConfig, gan_update, low_pass, train
 from train.motion import OpticalFlow, warp
 from train.world_model import Architecture, Discriminator, Generator, WorldModel
 
@@ -296,6 +296,31 @@ def test_conditioned_conv_is_a_convolution_of_frames_and_condition_channels() ->
     weight = torch.cat([layer.conv.weight, layer.cond.weight], 1)
     expected = F.conv2d(stacked, weight, layer.conv.bias, stride=2, padding=1)
     assert torch.allclose(layer(image, cond), expected, atol=1e-5)
+
+
+def test_the_discriminators_low_pass_hides_a_warps_resampling_softness() -> None:
+    """A warp that moves the frame by half a pixel averages neighbours and loses the finest texture, one
+    that moves it by a whole pixel does not; after ``disc_blur``'s low-pass both look alike, so the
+    discriminator can no longer prefer whole-pixel motions for their sharpness."""
+    import torch
+    import torch.nn.functional as F
+
+    frames = torch.from_numpy(NXT[:8]).permute(0, 3, 1, 2).float() / 127.5 - 1
+
+    def shifted(pixels: float) -> torch.Tensor:
+        theta = torch.tensor([[1.0, 0.0, 2 * pixels / 64], [0.0, 1.0, 0.0]]).expand(len(frames), 2, 3)
+        grid = F.affine_grid(theta, list(frames.shape), align_corners=False)
+        return F.grid_sample(frames, grid, align_corners=False, padding_mode="border")[..., 4:-4, 4:-4]
+
+    def fine_texture(x: torch.Tensor) -> float:
+        return (x[..., :, 1:] - x[..., :, :-1]).pow(2).mean().item()
+
+    sigma = GanConfig(dataset="-", output="-").disc_blur
+    half, whole = shifted(0.5), shifted(1.0)
+    assert fine_texture(half) < 0.6 * fine_texture(whole)
+    assert fine_texture(low_pass(half, sigma)) > 0.9 * fine_texture(low_pass(whole, sigma))
+    assert low_pass(frames, sigma).mean().item() == pytest.approx(frames.mean().item(), abs=1e-4)
+    assert low_pass(frames, 0.0) is frames
 
 
 def test_bf16_and_fp32_updates_agree() -> None:

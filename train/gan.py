@@ -69,6 +69,14 @@ class GanConfig:
     flow_weight: float = 1.0
     """Weight of the flow term (smooth L1, pixels) against the logged pair's optical flow; 0 turns it off."""
     width: int = 24
+    disc_width: int = 16
+    """Channels of the discriminator's first level (see ``Architecture.disc_width``)."""
+    disc_blur: float = 2.0
+    """Standard deviation (pixels) of a Gaussian low-pass on the frames the discriminator sees; 0 shows them
+    as they are. A generated frame is a bilinear resampling of s_t, softer than a rendered one at sub-pixel
+    motions, and a discriminator shown sharp frames scores a real next frame moved by a whole pixel above the
+    true one, so its gradient pulls the warp towards whole-pixel motions (``bench/bench_discriminator_shift.py``).
+    8K samples, 20 epochs, 758 held-out pairs, homography error at 0 / 1 / 2 px: 0.095 / 0.090 / 0.086."""
     previous_action: bool = True
     """Condition the generator on a_t-1 as well as a_t (see ``Architecture.previous_action``): with the
     airframe's command latency the first 50 ms of a step fly the previous command, and no state says how
@@ -90,7 +98,7 @@ class GanConfig:
     def architecture(self, image_size: int = 64, action_dim: int = 4) -> Architecture:
         """The networks this configuration trains, for frames and actions of these sizes."""
         return Architecture(image_size=image_size, action_dim=action_dim, width=self.width,
-                            previous_action=self.previous_action)
+                            disc_width=self.disc_width, previous_action=self.previous_action)
 
     def __post_init__(self) -> None:
         if self.model not in ("gan", "mse"):
@@ -293,6 +301,19 @@ def multiscale_mse(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return loss / 3
 
 
+def low_pass(images: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Frames (B, C, H, W) blurred by a separable Gaussian of ``sigma`` pixels (edges replicated)."""
+    if sigma <= 0:
+        return images
+    radius = max(1, int(round(3 * sigma)))
+    taps = torch.exp(-0.5 * (torch.arange(-radius, radius + 1, device=images.device) / sigma) ** 2)
+    taps = (taps / taps.sum()).to(images.dtype)
+    channels = images.shape[1]
+    x = F.pad(images, (radius, radius, radius, radius), mode="replicate")
+    x = F.conv2d(x, taps.view(1, 1, 1, -1).expand(channels, 1, 1, -1), groups=channels)
+    return F.conv2d(x, taps.view(1, 1, -1, 1).expand(channels, 1, -1, 1), groups=channels)
+
+
 def gan_update(cfg: GanConfig, G: Generator, D: Discriminator, opt_g: torch.optim.Optimizer,
                opt_d: torch.optim.Optimizer, b: dict[str, torch.Tensor]) -> dict[str, float]:
     """One optimisation step of the chosen objective; returns the losses."""
@@ -303,7 +324,9 @@ def gan_update(cfg: GanConfig, G: Generator, D: Discriminator, opt_g: torch.opti
     out: dict[str, float] = {}
     if cfg.model == "gan":
         with autocast:  # real and generated transitions in one batch
-            logits = D(b["image"].repeat(2, 1, 1, 1), torch.cat([b["next_image"], fake_image.detach()]),
+            image = low_pass(b["image"], cfg.disc_blur)
+            logits = D(image.repeat(2, 1, 1, 1),
+                       low_pass(torch.cat([b["next_image"], fake_image.detach()]), cfg.disc_blur),
                        b["state"].repeat(2, 1), b["action"].repeat(2, 1),
                        torch.cat([b["next_state"], fake_state.detach()])).float()
         real_logit, fake_logit = logits.chunk(2)
@@ -313,7 +336,8 @@ def gan_update(cfg: GanConfig, G: Generator, D: Discriminator, opt_g: torch.opti
         opt_d.step()
         D.requires_grad_(False)  # the generator's step needs D's gradient to its input only
         with autocast:
-            adversarial = -D(b["image"], fake_image, b["state"], b["action"], fake_state).float().mean()
+            adversarial = -D(image, low_pass(fake_image, cfg.disc_blur), b["state"], b["action"],
+                             fake_state).float().mean()
         D.requires_grad_(True)
         out.update(d=d_loss.item(), d_real=real_logit.mean().item(), d_fake=fake_logit.mean().item(),
                    adversarial=adversarial.item())
@@ -356,7 +380,7 @@ class OnlineGan:
                                 "(pass a `train gan` run folder, or --gan-updates 0)", run)
         try:
             saved = yaml.safe_load((run / "config.yaml").read_text())
-            known = {"camera_lr_scale": 1.0,  # runs made before the option trained the camera head at lr
+            known = {"camera_lr_scale": 1.0, "disc_blur": 0.0,  # as runs made before the options trained
                      **{k: saved[k] for k in GanConfig.__dataclass_fields__ if k in saved}}
             self.cfg = GanConfig(**known)
             state = torch.load(trainer, weights_only=True, map_location=model.device)
