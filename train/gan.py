@@ -4,10 +4,12 @@ Objective (``--model gan``): hinge adversarial loss with spectral normalisation
 on the discriminator, plus a regression term (pixel MSE on the next frame, MSE on
 the next state) weighted by ``recon_weight``. On a few thousand samples a pure
 GAN is unstable and mode-hops; the regression term anchors the generator to the
-logged next frame while the adversarial term removes the blur regression alone
-leaves. Both models also regress the generator's flow on the optical flow of the
-logged pair (``flow_weight``, see ``train/motion.py``): the pixel loss alone
-teaches the motion slowly. ``--model mse`` is the same generator trained by the
+logged next frame. The generator warps s_t, so its frames are sharp by construction;
+the discriminator judges whole transitions on low-passed frames (``disc_blur``),
+where the resampling of a sub-pixel warp cannot give a generated frame away. Both
+models also regress the generator's flow on the optical flow of the logged pair
+(``flow_weight``, see ``train/motion.py``): the pixel loss alone teaches the
+motion slowly. ``--model mse`` is the same generator trained by the
 regression terms only: the paper's "naive" model.
 
 A run folder holds ``config.yaml``, ``metrics.jsonl``, TensorBoard events,
