@@ -23,7 +23,7 @@ from bench_motion_inputs import fit_mlp
 from _common import report
 from mghdata.log.reader import FlightLogReader
 from mghdata.log.schemas import TOPIC_ACTION, TOPIC_STATE
-from mghdata.sim.room import rotation_from_rpy
+from mghdata.quadroom.room import rotation_from_rpy
 
 FOCAL_PX = 48.0
 """Focal length of a 64x64 QuadRoom frame, pixels (the Tello's field of view)."""

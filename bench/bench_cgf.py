@@ -25,7 +25,7 @@ from pathlib import Path
 
 from _common import RESULTS, report
 from eval.tactical import eval_tactical
-from mghdata.lerobot_bridge import tactical_to_lerobot
+from mghdata.lerobot.bridge import tactical_to_lerobot
 from mghdata.tactical.log import record_tactical
 from train.bc import BCConfig
 from train.bc import train as train_bc

@@ -21,11 +21,11 @@ import datasets
 import numpy as np
 
 from _common import report
-from mghdata.lerobot_bridge import IMAGE_KEY, TASK, iter_log_episodes, mcap_to_lerobot, quad_features
+from mghdata.lerobot.bridge import IMAGE_KEY, TASK, iter_log_episodes, mcap_to_lerobot, quad_features
 from mghdata.log.reader import FlightLogReader, decode_image
-from mghdata.pilots import ExpertPilot
+from mghdata.quadroom.pilots import ExpertPilot
+from mghdata.quadroom.room import CameraSpec
 from mghdata.recorder import RecordBudget, record
-from mghdata.sim.room import CameraSpec
 from mghdata.vehicles.sim import SimConfig, SimQuad
 
 

@@ -44,8 +44,8 @@ import torch
 import torch.nn.functional as F
 
 from _common import report
-from mghdata.envs.quadroom import QuadRoomEnv
-from mghdata.target import DESIRED_GOAL, sparse_reward
+from mghdata.quadroom.env import QuadRoomEnv
+from mghdata.quadroom.target import DESIRED_GOAL, sparse_reward
 from train.ddpg import DDPG, DDPGConfig, EpisodeBuffer
 from train.goal_policy import ACTION_DIM, GOAL_DIM, FrameEncoder
 from train.her import HerConfig

@@ -22,7 +22,7 @@ import torch.nn.functional as F
 import yaml
 
 from _common import report
-from mghdata.transitions import load_transitions
+from mghdata.lerobot.transitions import load_transitions
 from train.gan import low_pass, split_episodes
 from train.world_model import Discriminator, WorldModel, images_to_tensor
 

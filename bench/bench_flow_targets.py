@@ -23,7 +23,7 @@ from _common import report
 from eval.homography import HomographyScorer, summarise
 from mghdata.log.reader import FlightLogReader, decode_image
 from mghdata.log.schemas import TOPIC_CAMERA, TOPIC_STATE
-from mghdata.sim.room import CameraSpec, RoomRenderer, rotation_from_rpy
+from mghdata.quadroom.room import CameraSpec, RoomRenderer, rotation_from_rpy
 from train.motion import OpticalFlow, warp
 
 INNER = (slice(None), slice(8, -8), slice(8, -8))

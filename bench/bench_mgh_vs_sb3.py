@@ -2,9 +2,9 @@
 
 Both learners start from the same expert dataset in their replay buffer, fly the same budget of real QuadRoom
 samples and are evaluated at the same points (every ``--eval-every`` real samples, at the first episode end past
-each mark, after that episode's updates) on the same held-out seeds with ``eval.policy.fly_policy``
+each mark, after that episode's updates) on the same held-out seeds with ``mghdata.quadroom.evaluation.fly_policy``
 (deterministic policy, ``--eval-episodes`` episodes from ``HELD_OUT_SEED``). For each the table gives the real
-samples at which the curve first reached 90 % and at which it converged (``eval.policy.convergence``: at or above
+samples at which the curve first reached 90 % and at which it converged (``train.curves.convergence``: at or above
 90 % and never below 80 % after), the final success rate, wall-clock seconds (total and to convergence), gradient
 updates and updates per second of update time.
 
@@ -57,10 +57,11 @@ import numpy as np
 import torch
 import yaml
 
-from eval.policy import HELD_OUT_SEED, convergence, fly_policy
-from mghdata.envs.quadroom import QuadRoomEnv
-from mghdata.target import sparse_reward
-from mghdata.transitions import load_transitions
+from mghdata.lerobot.transitions import load_transitions
+from mghdata.quadroom.env import QuadRoomEnv
+from mghdata.quadroom.evaluation import HELD_OUT_SEED, fly_policy
+from mghdata.quadroom.target import sparse_reward
+from train.curves import convergence
 from train.goal_policy import ACTION_DIM
 from train.mgh import MghConfig, _dataset_episodes, _desired
 

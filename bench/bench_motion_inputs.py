@@ -22,7 +22,7 @@ import torch
 
 from _common import report
 from eval.homography import HomographyScorer, summarise
-from mghdata.transitions import Transitions, load_transitions
+from mghdata.lerobot.transitions import Transitions, load_transitions
 from train.motion import OpticalFlow, warp
 
 CELLS = 8

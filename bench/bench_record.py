@@ -18,9 +18,9 @@ from pathlib import Path
 import cv2
 
 from _common import pin_to_one_core, report
-from mghdata.pilots import ExpertPilot
+from mghdata.quadroom.pilots import ExpertPilot
+from mghdata.quadroom.room import CameraSpec
 from mghdata.recorder import RecordBudget, record
-from mghdata.sim.room import CameraSpec
 from mghdata.vehicles.sim import SimConfig, SimQuad
 
 

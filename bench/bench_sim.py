@@ -12,8 +12,8 @@ import cv2
 import numpy as np
 
 from _common import pin_to_one_core, report
-from mghdata.envs.quadroom import QuadRoomEnv
-from mghdata.sim.room import CameraSpec
+from mghdata.quadroom.env import QuadRoomEnv
+from mghdata.quadroom.room import CameraSpec
 from mghdata.vehicles.sim import SimConfig, SimQuad
 
 

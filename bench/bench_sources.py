@@ -33,7 +33,7 @@ import numpy as np
 from _common import report
 from mghdata.log.reader import FlightLogReader
 from mghdata.log.schemas import TOPIC_ACTION, TOPIC_CAMERA, TOPIC_EPISODE, TOPIC_SAFETY_EVENTS, TOPIC_VIDEO
-from mghdata.pilots import ExpertPilot
+from mghdata.quadroom.pilots import ExpertPilot
 from mghdata.recorder import RecordBudget, record
 from mghdata.vehicles.base import Vehicle
 from mghdata.vehicles.guard import guarded

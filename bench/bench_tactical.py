@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from _common import RESULTS, pin_to_one_core, report
-from mghdata.envs import tactical
+from mghdata import tactical
 from mghdata.tactical.vec_env import TacticalVecEnv, first_episodes
 
 SCENARIOS = ("a2a-3v3", "a2g-3v3", "a2g-3v2")

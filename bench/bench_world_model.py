@@ -21,7 +21,7 @@ import torch
 
 from _common import report
 from eval.homography import HomographyScorer
-from mghdata.sim.room import CameraSpec, RoomRenderer, rotation_from_rpy
+from mghdata.quadroom.room import CameraSpec, RoomRenderer, rotation_from_rpy
 from train.gan import GanConfig, gan_update, generator_optimiser
 from train.motion import OpticalFlow
 from train.world_model import Discriminator, Generator, images_to_tensor

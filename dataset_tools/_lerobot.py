@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from mghdata.datasets import LeRobotFolder
 from mghdata.errors import BadInputError
+from mghdata.lerobot.folder import LeRobotFolder
 
 
 def open_lerobot(root: str | Path):

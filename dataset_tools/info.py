@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mghdata.datasets import LeRobotFolder
+from mghdata.lerobot.folder import LeRobotFolder
 from mghdata.log.reader import FlightLogReader
 from mghdata.log.schemas import TOPIC_ACTION, TOPIC_DETECTION, TOPIC_EPISODE
 

@@ -13,14 +13,14 @@ from pathlib import Path
 import numpy as np
 
 from dataset_tools._lerobot import open_lerobot
-from mghdata.datasets import LeRobotFolder
 from mghdata.errors import BadInputError
-from mghdata.lerobot_bridge import IMAGE_KEY
+from mghdata.lerobot.bridge import IMAGE_KEY
+from mghdata.lerobot.folder import LeRobotFolder
 from mghdata.log.copy import copy_log
 from mghdata.log.reader import FlightLogReader, LogMessage, decode_image
 from mghdata.log.schemas import TOPIC_CAMERA, TOPIC_DETECTION
 from mghdata.outputs import staged_output
-from mghdata.target import DESIRED_GOAL, TargetDetector, goal_reached
+from mghdata.quadroom.target import DESIRED_GOAL, TargetDetector, goal_reached
 
 _LABELS = ("observation.achieved_goal", "next.reward", "next.success", "next.done")
 

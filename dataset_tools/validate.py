@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mghdata.datasets import LeRobotFolder
-from mghdata.lerobot_bridge import IMAGE_KEY, quad_features
+from mghdata.lerobot.bridge import IMAGE_KEY, quad_features
+from mghdata.lerobot.folder import LeRobotFolder
 from mghdata.log.reader import FlightLogReader
 from mghdata.log.schemas import (
     RECORDING_METADATA,

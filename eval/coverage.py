@@ -26,8 +26,8 @@ import numpy as np
 import yaml
 
 from eval.report import html_page, html_table, pyplot
-from mghdata.coverage_log import CoveragePilot, baseline_pilot
-from mghdata.envs.coverage import CoverageEnv
+from mghdata.coverage.env import CoverageEnv
+from mghdata.coverage.log import CoveragePilot, baseline_pilot
 from mghdata.errors import BadInputError
 from mghdata.outputs import staged_output
 from train.discrete import TEST_TRACE_SEED, DiscretePolicy, checkpoints_of

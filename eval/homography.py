@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import hashlib
 import threading
-from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 
 import cv2
 import numpy as np
+
+from mghdata.parallel import map_in_threads
 
 
 @dataclass(frozen=True)
@@ -108,14 +108,6 @@ def _score(sift: _Sift, f_current: tuple, f_real: tuple, f_generated: tuple, cfg
     distance = np.linalg.norm(_transform(H_gen, support) - _transform(H_real, support), axis=1)
     error = float(np.mean(np.minimum(distance / cfg.tau, 1.0)))
     return PairScore(error, "scored", len(support), len(gen_support))
-
-
-def map_in_threads(run: Callable[[np.ndarray], list], n: int, workers: int) -> list:
-    """``run`` on ``workers`` contiguous chunks of ``range(n)`` at once, results in order (for OpenCV
-    work, which releases the GIL)."""
-    chunks = [c for c in np.array_split(np.arange(n), workers) if len(c)]
-    with ThreadPoolExecutor(workers) as pool:
-        return [item for part in pool.map(run, chunks) for item in part]
 
 
 class HomographyScorer:

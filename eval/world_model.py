@@ -17,12 +17,14 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import yaml
 
 from eval.homography import HomographyConfig, HomographyScorer, summarise
 from eval.report import write_report
-from mghdata.errors import BadArgumentError, BadInputError
+from mghdata.errors import BadInputError
+from mghdata.lerobot.transitions import Transitions, load_transitions
 from mghdata.outputs import check_output, remove_path
-from mghdata.transitions import Transitions, load_transitions
+from train.gan import GanConfig, split_episodes
 from train.world_model import WorldModel
 
 
@@ -146,38 +148,22 @@ def eval_homography(world_models: list[str | Path], dataset: str | Path, out: st
     return metrics
 
 
-def study(dataset: str | Path, out: str | Path, sizes: list[int], val: str | Path | None = None, epochs: int = 20,
-          models: tuple[str, ...] = ("gan", "mse"), pairs: int = 500, seed: int = 0, overwrite: bool = False,
-          progress: bool = True) -> dict:
-    """The paper's RQ3 (Figures 5 and 6): train each model on each subset size, score on held-out data."""
-    from dataset_tools.split import split
-    from dataset_tools.subsample import subsample
-    from train.gan import GanConfig, train
-
-    if not sizes or min(sizes) <= 0:
-        raise BadArgumentError("--study needs positive sizes, e.g. 2000,5000,8000,10000")
-    out = Path(out)
-    remove_path(check_output(out, overwrite))
-    work = out / "work"
-    if val is None:
-        split(dataset, work / "split", val_fraction=0.15, seed=seed)
-        train_set, val = work / "split" / "train", work / "split" / "val"
-    else:
-        train_set = Path(dataset)
-    data = load_transitions(val)
-    scorer = HomographyScorer()
-    rows, examples = [], {}
-    for size in sizes:
-        subset = work / f"data-{size}"
-        drawn = subsample(train_set, subset, samples=size, seed=seed)
-        for kind in models:
-            run = train(GanConfig(dataset=str(subset), output=str(work / f"{kind}-{size}"), model=kind,
-                                  epochs=epochs, seed=seed), progress=progress)
-            result = evaluate(WorldModel.load(run), data, pairs, scorer=scorer)
-            rows.append({"size": size, "samples": drawn["samples"], **result["figures"]})
-            examples[f"{kind} {size}"] = result["examples"]
-    metrics = {"dataset": str(dataset), "validation": str(val), "epochs": epochs,
-               "references": references(data, pairs, scorer=scorer), "rows": rows}
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
-    write_report(out, "RQ3: world-model fidelity by training-set size", metrics, examples)
-    return metrics
+def score_run(run: str | Path) -> dict:
+    """Score a ``train gan`` run on its own held-out episodes; the figures go into ``fidelity.json`` (written
+    last: it marks the run finished) and the generator's sidecar, so the model carries its fidelity."""
+    run = Path(run)
+    try:
+        saved = yaml.safe_load((run / "config.yaml").read_text())
+        cfg = GanConfig(**{k: saved[k] for k in GanConfig.__dataclass_fields__ if k in saved})
+    except (OSError, TypeError, yaml.YAMLError) as exc:
+        raise BadInputError(f"is not a `train gan` run ({exc.__class__.__name__})", run) from None
+    data = load_transitions(cfg.dataset)
+    _, val_rows = split_episodes(data, cfg.val_fraction, cfg.seed)
+    model = WorldModel.load(run)
+    figures = evaluate(model, data, pairs=cfg.eval_pairs, seed=cfg.seed, rows=val_rows)["figures"]
+    sidecar = run / "checkpoints" / "generator.json"
+    meta = json.loads(sidecar.read_text())
+    meta["fidelity"] = {k: v for k, v in figures.items() if not isinstance(v, dict | list)}
+    sidecar.write_text(json.dumps(meta, indent=2))
+    (run / "fidelity.json").write_text(json.dumps(figures, indent=2))
+    return figures

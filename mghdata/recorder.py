@@ -31,8 +31,8 @@ from mghdata.errors import BadArgumentError, LinkLostError, VehicleError
 from mghdata.log.reader import decode_image
 from mghdata.log.schemas import TOPIC_ACTION, TOPIC_DETECTION, TOPIC_EPISODE, TOPIC_SAFETY_EVENTS, TOPIC_STATE
 from mghdata.log.writer import FlightLogWriter, encode_image
-from mghdata.pilots import Pilot
-from mghdata.target import DESIRED_GOAL, TargetDetector, TargetLabel, goal_reached
+from mghdata.quadroom.pilots import Pilot
+from mghdata.quadroom.target import DESIRED_GOAL, TargetDetector, TargetLabel, goal_reached
 from mghdata.vehicles.base import ACTION_NAMES, STATE_NAMES, VIDEO_KEY, Observation, Vehicle
 from mghdata.vehicles.guard import SAFETY_EVENTS_KEY, SafetyGuard
 

@@ -39,9 +39,9 @@ def shared_data(*parts: str) -> Path:
 @pytest.fixture(scope="session")
 def sim_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Eight expert episodes at 160x120, 10 fps camera (two frames per control tick)."""
-    from mghdata.pilots import ExpertPilot
+    from mghdata.quadroom.pilots import ExpertPilot
+    from mghdata.quadroom.room import CameraSpec
     from mghdata.recorder import RecordBudget, record
-    from mghdata.sim.room import CameraSpec
     from mghdata.vehicles.sim import SimConfig, SimQuad
 
     path = tmp_path_factory.mktemp("logs") / "room.mcap"
@@ -52,7 +52,7 @@ def sim_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="session")
 def quad_dataset(sim_log: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from mghdata.lerobot_bridge import mcap_to_lerobot
+    from mghdata.lerobot.bridge import mcap_to_lerobot
 
     out = tmp_path_factory.mktemp("datasets") / "room"
     mcap_to_lerobot(sim_log, out, image_size=32, progress=False)
@@ -62,17 +62,20 @@ def quad_dataset(sim_log: Path, tmp_path_factory: pytest.TempPathFactory) -> Pat
 @pytest.fixture(scope="session")
 def gan_run(quad_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A small world model of ``quad_dataset`` (12 epochs)."""
+    from eval.world_model import score_run
     from train.gan import GanConfig, train
 
     out = tmp_path_factory.mktemp("runs") / "gan"
-    return train(GanConfig(dataset=str(quad_dataset), output=str(out), epochs=12, batch_size=16, width=16,
-                           eval_pairs=32, seed=0), progress=False)
+    run = train(GanConfig(dataset=str(quad_dataset), output=str(out), epochs=12, batch_size=16, width=16,
+                          eval_pairs=32, seed=0), progress=False)
+    score_run(run)
+    return run
 
 
 @pytest.fixture(scope="session")
 def cgf_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """40 a2g-3v2 engagements of the rule-based F-16 from random starts, as the BC view (LeRobot)."""
-    from mghdata.lerobot_bridge import tactical_to_lerobot
+    from mghdata.lerobot.bridge import tactical_to_lerobot
     from mghdata.tactical.log import record_tactical
 
     log = tmp_path_factory.mktemp("logs") / "cgf-a2g.mcap"

@@ -11,8 +11,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import mghdata  # noqa: F401  (registers the envs)
-from mghdata.envs.coverage import CoverageEnv
-from mghdata.sim.coverage import (
+from mghdata.coverage.env import CoverageEnv
+from mghdata.coverage.sim import (
     CoverageConfig,
     apply_moves,
     decode_joint_action,

@@ -15,8 +15,8 @@ from dataset_tools.relabel import relabel
 from dataset_tools.split import split
 from dataset_tools.subsample import choose_episodes, subsample
 from dataset_tools.validate import validate
-from mghdata.datasets import LeRobotFolder
 from mghdata.errors import BadArgumentError
+from mghdata.lerobot.folder import LeRobotFolder
 from mghdata.log.reader import FlightLogReader
 from mghdata.log.schemas import TOPIC_DETECTION
 from train.provenance import dataset_hash

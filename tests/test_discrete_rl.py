@@ -71,7 +71,7 @@ def test_double_q_target_selects_with_main_and_values_with_target():
 
 
 def test_factored_head_sums_per_uav_terms_into_joint_actions():
-    from mghdata.sim.coverage import decode_joint_action
+    from mghdata.coverage.sim import decode_joint_action
     from train.discrete import FactoredJointHead
 
     head = FactoredJointHead(3, n_agents=4, n_moves=5)

@@ -8,9 +8,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import mghdata  # noqa: F401  (registers the env)
-from mghdata.envs.quadroom import QuadRoomEnv
-from mghdata.pilots import ExpertPilot, RandomPilot
-from mghdata.target import TargetLabel
+from mghdata.quadroom.env import QuadRoomEnv
+from mghdata.quadroom.pilots import ExpertPilot, RandomPilot
+from mghdata.quadroom.target import TargetLabel
 from mghdata.vehicles.base import Observation
 
 

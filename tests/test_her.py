@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mghdata.envs.quadroom import QuadRoomEnv
-from mghdata.target import DESIRED_GOAL
+from mghdata.quadroom.env import QuadRoomEnv
+from mghdata.quadroom.target import DESIRED_GOAL
 from train.her import HerConfig, episode_bounds, relabel
 
 

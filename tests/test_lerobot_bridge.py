@@ -11,10 +11,10 @@ import pytest
 
 from conftest import shared_data
 from mghdata.errors import BadArgumentError, BadInputError, OutputExistsError
-from mghdata.lerobot_bridge import lerobot_to_mcap, mcap_to_lerobot
+from mghdata.lerobot.bridge import lerobot_to_mcap, mcap_to_lerobot
+from mghdata.lerobot.transitions import load_transitions
 from mghdata.log.reader import FlightLogReader
 from mghdata.log.schemas import TOPIC_ACTION, TOPIC_CAMERA, TOPIC_DETECTION, TOPIC_STATE
-from mghdata.transitions import load_transitions
 
 
 def _streams(path: Path) -> dict[str, list]:
@@ -84,7 +84,7 @@ def test_transitions_pair_each_frame_with_the_next(quad_dataset: Path) -> None:
     # a reward of 1 means the next frame's label is a success; the episode ends there
     rewarded = np.flatnonzero(t.rewards == 1)
     assert len(rewarded) >= 1
-    from mghdata.target import goal_reached
+    from mghdata.quadroom.target import goal_reached
 
     assert goal_reached(t.achieved_goals[t.next_index[rewarded]], t.desired_goals[t.index[rewarded]]).all()
     assert t.dones[rewarded].all()

@@ -66,7 +66,7 @@ def test_reads_real_ros2_bags(bag: str) -> None:
 
 def test_writer_round_trip_and_foxglove_schemas(tmp_path: Path) -> None:
     path = tmp_path / "log.mcap"
-    from mghdata.sim.room import CameraSpec, RoomRenderer, rotation_from_rpy
+    from mghdata.quadroom.room import CameraSpec, RoomRenderer, rotation_from_rpy
 
     image = RoomRenderer().render(CameraSpec(64, 48), np.array([1.0, 0.0, 1.2]), rotation_from_rpy(0, 0, 0))
     with FlightLogWriter(path, {"source": "test", "seed": 3}) as log:

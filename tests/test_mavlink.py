@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from dataset_tools.validate import validate
-from mghdata.emulators.mavlink import MavlinkEmulator, MavlinkEmulatorConfig
 from mghdata.errors import LinkLostError, VehicleError
 from mghdata.log.reader import FlightLogReader
-from mghdata.pilots import RandomPilot
+from mghdata.quadroom.pilots import RandomPilot
 from mghdata.recorder import RecordBudget, record
+from mghdata.vehicles.emulators.mavlink import MavlinkEmulator, MavlinkEmulatorConfig
 from mghdata.vehicles.guard import guarded
 from mghdata.vehicles.mavlink import PX4_OFFBOARD, MavlinkConfig, MavlinkVehicle, mavlink, mavutil
 

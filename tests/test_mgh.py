@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import yaml
 
-from eval.policy import best_evaluation, convergence
 from mghdata.errors import BadArgumentError, BadInputError
+from train.curves import best_evaluation, convergence
 from train.ddpg import EpisodeBuffer
 from train.goal_policy import GoalPolicy
 from train.mgh import VARIANTS, MghConfig, train
@@ -183,7 +183,7 @@ def test_ctrl_c_keeps_the_policy_and_the_summary(quad_dataset: Path, tmp_path: P
 
 def test_study_runs_every_variant_reports_figures_and_resumes(quad_dataset: Path, gan_run: Path,
                                                               tmp_path: Path) -> None:
-    from eval.mgh_study import study
+    from eval.studies.mgh import study
 
     work = tmp_path / "work"
     work.mkdir()
@@ -211,7 +211,7 @@ def test_study_runs_every_variant_reports_figures_and_resumes(quad_dataset: Path
 
 def test_study_resumes_a_world_model_it_was_interrupted_training(quad_dataset: Path, tmp_path: Path) -> None:
     """A GAN folder without fidelity.json is unfinished: the study resumes it, keeping the epochs it has."""
-    from eval.mgh_study import _prepare
+    from eval.studies.mgh import _prepare
 
     work = tmp_path / "work"
     work.mkdir()

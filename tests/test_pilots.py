@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from mghdata.errors import BadArgumentError
-from mghdata.pilots import KeyboardPilot, make_pilot
+from mghdata.quadroom.pilots import KeyboardPilot, make_pilot
 from mghdata.vehicles.base import Observation
 
 OBS = Observation(0, [], np.zeros(6, np.float32))

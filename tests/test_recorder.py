@@ -19,9 +19,9 @@ from mghdata.errors import BadArgumentError
 from mghdata.log.reader import FlightLogReader
 from mghdata.log.schemas import TOPIC_ACTION, TOPIC_STATE
 from mghdata.log.writer import FlightLogWriter
-from mghdata.pilots import ExpertPilot, RandomPilot
+from mghdata.quadroom.pilots import ExpertPilot, RandomPilot
+from mghdata.quadroom.room import CameraSpec
 from mghdata.recorder import RecordBudget, record
-from mghdata.sim.room import CameraSpec
 from mghdata.vehicles.sim import SimConfig, SimQuad
 
 SMALL = ["--camera-size", "64x48", "--camera-fps", "5"]
@@ -125,7 +125,7 @@ def test_kill_9_leaves_a_recoverable_prefix(tmp_path: Path, delay: float) -> Non
 
 
 def test_interrupted_log_still_converts(tmp_path: Path) -> None:
-    from mghdata.lerobot_bridge import mcap_to_lerobot
+    from mghdata.lerobot.bridge import mcap_to_lerobot
 
     path = tmp_path / "flight.mcap"
     proc = _start_recording(path, seed=9)

@@ -13,9 +13,9 @@ from dataset_tools.validate import validate
 from mghdata.errors import BadArgumentError, VehicleError
 from mghdata.log.reader import FlightLogReader
 from mghdata.log.schemas import TOPIC_EPISODE, TOPIC_SAFETY_EVENTS, TOPIC_STATE
-from mghdata.pilots import KeyboardPilot, Pilot
+from mghdata.quadroom.pilots import KeyboardPilot, Pilot
+from mghdata.quadroom.room import CameraSpec, RoomSpec
 from mghdata.recorder import RecordBudget, record
-from mghdata.sim.room import CameraSpec, RoomSpec
 from mghdata.vehicles.base import Observation
 from mghdata.vehicles.guard import BATTERY_KEY, SAFETY_EVENTS_KEY, SafetyConfig, SafetyGuard, guarded, room_fence
 from mghdata.vehicles.sim import SimConfig, SimQuad

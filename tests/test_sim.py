@@ -6,9 +6,9 @@ import cv2
 import numpy as np
 import pytest
 
-from mghdata.sim.quad import QuadDynamics, QuadSpec
-from mghdata.sim.room import CameraSpec, RoomRenderer, rotation_from_rpy
-from mghdata.target import DESIRED_GOAL, TargetDetector, goal_reached
+from mghdata.quadroom.quad import QuadDynamics, QuadSpec
+from mghdata.quadroom.room import CameraSpec, RoomRenderer, rotation_from_rpy
+from mghdata.quadroom.target import DESIRED_GOAL, TargetDetector, goal_reached
 from mghdata.vehicles.sim import SimConfig, SimQuad
 
 RENDERER = RoomRenderer()

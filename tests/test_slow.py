@@ -9,8 +9,8 @@ import pytest
 from dataset_tools.info import info
 from dataset_tools.subsample import subsample
 from dataset_tools.validate import validate
-from mghdata.lerobot_bridge import mcap_to_lerobot
-from mghdata.pilots import ExpertPilot
+from mghdata.lerobot.bridge import mcap_to_lerobot
+from mghdata.quadroom.pilots import ExpertPilot
 from mghdata.recorder import RecordBudget, record
 from mghdata.vehicles.sim import SimConfig, SimQuad
 
@@ -37,7 +37,7 @@ def test_mgh_learns_the_flight_task_from_expert_data(tmp_path: Path) -> None:
     """MGH on 6K expert samples and a 2-epoch world model: after 3K real samples its kept policy (the best
     evaluation) flies unseen test seeds to the target far more often than the untrained policy (5 min on
     2 cores)."""
-    from eval.policy import fly_policy
+    from mghdata.quadroom.evaluation import fly_policy
     from train.gan import GanConfig
     from train.gan import train as train_gan
     from train.goal_policy import GoalPolicy

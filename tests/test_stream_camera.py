@@ -11,8 +11,8 @@ import av
 import numpy as np
 import pytest
 
-from mghdata.emulators.mavlink import MavlinkEmulator, MavlinkEmulatorConfig
 from mghdata.errors import VehicleError
+from mghdata.vehicles.emulators.mavlink import MavlinkEmulator, MavlinkEmulatorConfig
 from mghdata.vehicles.mavlink import MavlinkConfig, MavlinkVehicle
 from mghdata.vehicles.stream_camera import StreamCamera
 

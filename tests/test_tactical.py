@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
 
-from mghdata.envs import tactical
+from mghdata import tactical
 from mghdata.errors import BadArgumentError, BadInputError
 from mghdata.tactical import actions as A
 from mghdata.tactical.behaviours import load_behaviour

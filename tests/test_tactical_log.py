@@ -28,8 +28,7 @@ from mghdata.log.schemas import (
     TOPIC_TACTICAL_REWARD,
 )
 from mghdata.log.writer import FlightLogWriter
-from mghdata.tactical import log as tactical_log_module
-from mghdata.tactical.log import TERMINAL_OUTCOMES, iter_tactical_episodes, record_tactical, tactical_pilot
+from mghdata.tactical.log import TERMINAL_OUTCOMES, iter_tactical_episodes, record_tactical, rules_or_random_pilot
 
 AGENTS = ["F-16_01", "F-16_02"]
 EPISODES = 3
@@ -125,7 +124,7 @@ def test_same_seed_same_log_other_seed_other_log(tmp_path: Path) -> None:
 
 
 def _interrupting_pilot(at_call: int, how: str):
-    rules = tactical_pilot("rules")
+    rules = rules_or_random_pilot("rules")
     calls = 0
 
     def pilot(obs, mask, env):
@@ -156,7 +155,9 @@ def test_interrupted_recording_stays_readable(tmp_path: Path, how: str) -> None:
 
 def test_ctrl_c_in_the_cli_exits_130_with_a_readable_log(capsys: pytest.CaptureFixture, tmp_path: Path,
                                                          monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(tactical_log_module, "tactical_pilot", lambda name, seed=None: _interrupting_pilot(5, "sigint"))
+    import train.pilots
+
+    monkeypatch.setattr(train.pilots, "tactical_pilot", lambda name, seed=None: _interrupting_pilot(5, "sigint"))
     out = tmp_path / "stopped.mcap"
     code, _, err = run(capsys, "record", "--source", "tactical", "--scenario", "a2g-3v2", "--episodes", "50",
                        "--num-envs", "2", "--image-every", "0", "-o", str(out))
@@ -317,7 +318,7 @@ def test_episode_missing_from_the_log_and_no_traceback_in_a_real_process(tactica
 
 
 def test_pettingzoo_env_renders_the_same_top_down_picture() -> None:
-    from mghdata.envs import tactical
+    from mghdata import tactical
 
     env = tactical.parallel_env(scenario="a2g-3v2", render_mode="rgb_array", max_steps=5)
     obs, _ = env.reset(seed=0)

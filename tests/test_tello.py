@@ -12,13 +12,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from mghdata.emulators.tello import TelloEmulator, TelloEmulatorConfig
 from mghdata.errors import LinkLostError, VehicleError
 from mghdata.log.reader import FlightLogReader
 from mghdata.log.schemas import TOPIC_VIDEO
-from mghdata.pilots import RandomPilot
+from mghdata.quadroom.pilots import RandomPilot
 from mghdata.recorder import RecordBudget, record
 from mghdata.vehicles.base import VIDEO_KEY
+from mghdata.vehicles.emulators.tello import TelloEmulator, TelloEmulatorConfig
 from mghdata.vehicles.guard import guarded
 from mghdata.vehicles.tello import TelloConfig, TelloVehicle, has_keyframe, parse_state
 

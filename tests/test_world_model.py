@@ -12,8 +12,8 @@ import pytest
 
 from eval.homography import HomographyConfig, HomographyScorer, score_pair, summarise
 from mghdata.errors import BadInputError
-from mghdata.sim.room import CameraSpec, RoomRenderer, rotation_from_rpy
-from mghdata.transitions import load_transitions
+from mghdata.lerobot.transitions import load_transitions
+from mghdata.quadroom.room import CameraSpec, RoomRenderer, rotation_from_rpy
 from train.gan import GanConfig, gan_update, low_pass, train
 from train.motion import OpticalFlow, warp
 from train.world_model import Architecture, Discriminator, Generator, WorldModel
@@ -544,7 +544,7 @@ def test_cli_trains_and_reports(capsys: pytest.CaptureFixture, quad_dataset: Pat
 def test_model_and_dataset_of_different_frame_sizes_is_a_clear_error(gan_run: Path, sim_log: Path,
                                                                       tmp_path: Path) -> None:
     from eval.world_model import eval_homography
-    from mghdata.lerobot_bridge import mcap_to_lerobot
+    from mghdata.lerobot.bridge import mcap_to_lerobot
 
     mcap_to_lerobot(sim_log, tmp_path / "ds16", image_size=16, progress=False)
     with pytest.raises(BadInputError, match="16x16 frames but the world model"):
@@ -554,7 +554,7 @@ def test_model_and_dataset_of_different_frame_sizes_is_a_clear_error(gan_run: Pa
 
 def test_reference_errors_put_the_metric_on_a_scale(sim_log: Path, tmp_path: Path) -> None:
     from eval.world_model import references
-    from mghdata.lerobot_bridge import mcap_to_lerobot
+    from mghdata.lerobot.bridge import mcap_to_lerobot
 
     mcap_to_lerobot(sim_log, tmp_path / "ds64", image_size=64, progress=False)
     refs = references(load_transitions(tmp_path / "ds64"), pairs=40)

@@ -21,8 +21,8 @@ import numpy as np
 import torch
 import yaml
 
-from mghdata.datasets import LeRobotFolder
 from mghdata.errors import BadArgumentError, BadInputError
+from mghdata.lerobot.folder import LeRobotFolder
 from mghdata.outputs import check_output, remove_path
 from mghdata.tactical.actions import TacticalLayout
 from train.progress import episode_progress

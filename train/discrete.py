@@ -111,7 +111,7 @@ def set_learning_rate(optimiser: torch.optim.Optimizer, cfg: RLConfig, episodes_
 def make_env(cfg: RLConfig, test: bool = False) -> gym.Env:
     """The training env, or (``test``) the coverage test env with its one fixed user trace."""
     if cfg.env == "coverage":
-        from mghdata.envs.coverage import CoverageEnv
+        from mghdata.coverage.env import CoverageEnv
 
         try:
             return CoverageEnv(n_uavs=cfg.uavs, reward=cfg.reward,

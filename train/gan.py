@@ -15,7 +15,8 @@ regression terms only: the paper's "naive" model.
 A run folder holds ``config.yaml``, ``metrics.jsonl``, TensorBoard events,
 ``checkpoints/generator.safetensors`` (+ JSON sidecar with the architecture,
 normaliser and fidelity figures), ``checkpoints/trainer.pt`` for ``--resume``,
-and ``fidelity.json``: homography error, PSNR and state error on held-out episodes.
+and, once ``eval.world_model.score_run`` has scored it (``mghdata train gan`` does), ``fidelity.json``:
+homography error, PSNR and state error on the held-out episodes.
 
 Speed: the discriminator judges real and generated transitions in one batch,
 and its weights take no gradient from the generator's step; ``precision: bf16``
@@ -37,8 +38,8 @@ import yaml
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from mghdata.errors import BadArgumentError, BadInputError
+from mghdata.lerobot.transitions import Transitions, load_transitions
 from mghdata.outputs import check_output, remove_path
-from mghdata.transitions import Transitions, load_transitions
 from train.motion import OpticalFlow
 from train.provenance import dataset_hash, git_revision
 from train.world_model import Architecture, Discriminator, Generator, Normaliser, WorldModel, images_to_tensor
@@ -192,13 +193,6 @@ class _Batches:
         return {k: v.float().to(self.device) for k, v in t.items()}
 
 
-def fidelity(model: WorldModel, data: Transitions, rows: np.ndarray, pairs: int, seed: int = 0) -> dict:
-    """The held-out figures of ``eval homography`` (an in-training evaluation hook)."""
-    from eval.world_model import evaluate
-
-    return evaluate(model, data, pairs=pairs, seed=seed, rows=rows)["figures"]
-
-
 def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progress: bool = True) -> Path:
     """Train a world model into ``cfg.output``; returns the run folder."""
     run = Path(cfg.output)
@@ -286,11 +280,6 @@ def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progres
             torch.save({"generator": G.state_dict(), "discriminator": D.state_dict(), "opt_g": opt_g.state_dict(),
                         "opt_d": opt_d.state_dict(), "epoch": epoch + 1}, run / "checkpoints" / "trainer.pt")
     writer.close()
-    figures = fidelity(model, data, val_rows, cfg.eval_pairs, cfg.seed)
-    model.save(run / "checkpoints" / "generator.safetensors",
-               {"epoch": cfg.epochs, **provenance,
-                "fidelity": {k: v for k, v in figures.items() if not isinstance(v, dict | list)}})
-    (run / "fidelity.json").write_text(json.dumps(figures, indent=2))  # last: it marks the run finished
     return run
 
 

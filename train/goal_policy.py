@@ -26,8 +26,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from mghdata.errors import BadInputError
-from mghdata.pilots import Pilot
-from mghdata.target import DESIRED_GOAL
+from mghdata.quadroom.pilots import Pilot
+from mghdata.quadroom.target import DESIRED_GOAL
 from mghdata.vehicles.base import Observation
 from train.nets import mlp
 from train.world_model import Normaliser, images_to_tensor

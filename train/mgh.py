@@ -43,12 +43,13 @@ import numpy as np
 import torch
 import yaml
 
-from eval.policy import HELD_OUT_SEED, best_evaluation, convergence, fly_policy
-from mghdata.envs.quadroom import QuadRoomEnv
 from mghdata.errors import BadArgumentError, BadInputError
+from mghdata.lerobot.transitions import Transitions, load_transitions
 from mghdata.outputs import check_output, remove_path
-from mghdata.target import DESIRED_GOAL, sparse_reward
-from mghdata.transitions import Transitions, load_transitions
+from mghdata.quadroom.env import QuadRoomEnv
+from mghdata.quadroom.evaluation import HELD_OUT_SEED, fly_policy
+from mghdata.quadroom.target import DESIRED_GOAL, sparse_reward
+from train.curves import best_evaluation, convergence
 from train.ddpg import DDPG, DDPGConfig, EpisodeBuffer
 from train.gan import OnlineGan
 from train.goal_policy import ACTION_DIM, GOAL_DIM, GoalPolicy, fit_encoder
@@ -99,7 +100,7 @@ class MghConfig(DDPGConfig):
     """Real samples between closed-loop evaluations (``offline``: rounds)."""
     eval_episodes: int = 20
     success_threshold: float = 0.9
-    """Success rate that counts as converged (see ``eval.policy.convergence``)."""
+    """Success rate that counts as converged (see ``train.curves.convergence``)."""
     keep_best: bool = True
     """The run's policy is its best evaluation (the latest of equals), as Stable-Baselines3's EvalCallback
     keeps a best model: the curves oscillate, and the last checkpoint may be a trough. False keeps the last."""

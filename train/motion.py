@@ -26,7 +26,7 @@ import threading
 import cv2
 import numpy as np
 
-from eval.homography import map_in_threads
+from mghdata.parallel import map_in_threads
 
 
 class OpticalFlow:

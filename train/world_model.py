@@ -36,7 +36,7 @@ from torch import nn
 from torch.nn.utils import spectral_norm
 
 from mghdata.errors import BadInputError
-from mghdata.target import TargetDetector, goal_reached
+from mghdata.quadroom.target import TargetDetector, goal_reached
 
 FORMAT_VERSION = 6
 """6: a rigid camera (rotation, translation, learned focal lengths), a bounded free flow and the residual only

@@ -65,27 +65,15 @@ TacticalPilot = Callable[[np.ndarray, np.ndarray, TacticalVecEnv], tuple[np.ndar
 """``(obs (B, A, D), mask (B, A, n), env) -> (manoeuvre (B, A, 3), group ids (B, A, 3))``, ``groups`` layout."""
 
 
-def tactical_pilot(name: str, seed: int | None = None) -> TacticalPilot:
-    """``rules`` (alias ``expert``: the scenario's rule-based F-16s), ``random`` (uniform, masked) or
-    ``policy:RUN`` (a ``train bc`` / ``train ppo`` run, sampling its actions as in training)."""
+def rules_or_random_pilot(name: str, seed: int | None = None) -> TacticalPilot:
+    """``rules`` (alias ``expert``: the scenario's rule-based F-16s) or ``random`` (uniform, masked); a trained
+    ``policy:RUN`` is resolved by ``train.pilots.tactical_pilot``."""
     name = {"expert": "rules"}.get(name, name)
     if name == "rules":
         return lambda obs, mask, env: env.rule_actions()
     if name == "random":
         rng = np.random.default_rng(None if seed is None else seed + 1)
         return lambda obs, mask, env: env.random_actions(rng, mask)
-    if name.startswith("policy:"):
-        from train.tactical_policy import TacticalPolicyPilot, load_policy
-
-        model, _ = load_policy(name.removeprefix("policy:"))   # a bad run fails before anything is recorded
-        flyers: list[TacticalPolicyPilot] = []
-
-        def fly(obs: np.ndarray, mask: np.ndarray, env: TacticalVecEnv) -> tuple[np.ndarray, np.ndarray]:
-            if not flyers:
-                flyers.append(TacticalPolicyPilot(model, env.layout, seed=seed or 0))
-            return flyers[0](obs, mask)
-
-        return fly
     raise BadArgumentError(f"--pilot {name!r}: tactical pilots are {', '.join(TACTICAL_PILOTS)} or policy:RUN")
 
 
@@ -497,7 +485,7 @@ def record_tactical(scenario: str | Path | Scenario, output: str | Path, episode
     if not 64 <= image_size <= 2048:
         raise BadArgumentError(f"--image-size must be between 64 and 2048, got {image_size}")
     name = pilot_name or (pilot if isinstance(pilot, str) else getattr(pilot, "__name__", "policy"))
-    flyer = tactical_pilot(pilot, seed) if isinstance(pilot, str) else pilot
+    flyer = rules_or_random_pilot(pilot, seed) if isinstance(pilot, str) else pilot
     env = make_env(scenario, min(num_envs, episodes), random_start, max_steps)
     path = None if isinstance(scenario, Scenario) or str(scenario) == env.scenario.name else str(scenario)
     meta = recording_metadata(env, name, seed, random_start, path)

@@ -1,6 +1,6 @@
 """The tactical simulator as a PettingZoo ``ParallelEnv`` (one scenario; see ``vec_env`` for many).
 
-    from mghdata.envs import tactical
+    from mghdata import tactical
     env = tactical.parallel_env(scenario="a2a-3v3")
     obs, infos = env.reset(seed=0)
     while env.agents:

@@ -12,8 +12,15 @@ from pathlib import Path
 
 from mghdata.errors import BadArgumentError
 from mghdata.outputs import check_output
-from mghdata.tactical.log import TacticalEpisode, TacticalRunner, make_env, read_tactical_episode, recording_metadata
-from mghdata.tactical.log import tactical_pilot as make_pilot
+from mghdata.tactical.log import (
+    TacticalEpisode,
+    TacticalPilot,
+    TacticalRunner,
+    make_env,
+    read_tactical_episode,
+    recording_metadata,
+    rules_or_random_pilot,
+)
 from mghdata.tactical.render import replay_html
 from mghdata.tactical.scenario import Scenario
 
@@ -40,13 +47,16 @@ class Engagement:
         return out
 
 
-def simulate(scenario: str | Path | Scenario = "a2a-3v3", pilot: str = "rules", seed: int | None = None,
-             random_start: bool = False, max_steps: int | None = None) -> Engagement:
-    """Fly one episode; ``pilot`` as for recording (rules, random or policy:RUN)."""
+def simulate(scenario: str | Path | Scenario = "a2a-3v3", pilot: str | TacticalPilot = "rules",
+             seed: int | None = None, random_start: bool = False, max_steps: int | None = None,
+             pilot_name: str | None = None) -> Engagement:
+    """Fly one episode; ``pilot`` as for recording (rules, random or a :data:`TacticalPilot`)."""
     env = make_env(scenario, 1, random_start, max_steps)
-    runner = TacticalRunner(env, make_pilot(pilot, seed), seed)
+    flyer = rules_or_random_pilot(pilot, seed) if isinstance(pilot, str) else pilot
+    runner = TacticalRunner(env, flyer, seed)
     episode = next(runner.run(1))
-    return Engagement(episode, recording_metadata(env, pilot, seed, random_start))
+    name = pilot_name or (pilot if isinstance(pilot, str) else "policy")
+    return Engagement(episode, recording_metadata(env, name, seed, random_start))
 
 
 def from_log(path: str | Path, episode: int = 0) -> Engagement:

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mghdata.errors import VehicleError
-from mghdata.target import TargetLabel
+from mghdata.quadroom.target import TargetLabel
 
 log = logging.getLogger(__name__)
 

@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from mghdata.errors import BadArgumentError, VehicleError
-from mghdata.sim.room import RoomSpec
+from mghdata.quadroom.room import RoomSpec
 from mghdata.vehicles.base import Observation, Vehicle
 from mghdata.vehicles.sim import SimQuad
 

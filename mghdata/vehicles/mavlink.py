@@ -38,8 +38,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mghdata.errors import BadArgumentError, LinkLostError, VehicleError
-from mghdata.sim.quad import GRAVITY
-from mghdata.sim.room import CameraSpec, RoomRenderer, rotation_from_rpy
+from mghdata.quadroom.quad import GRAVITY
+from mghdata.quadroom.room import CameraSpec, RoomRenderer, rotation_from_rpy
 from mghdata.vehicles.base import CameraFrame, Observation, Vehicle, land_before_closing
 from mghdata.vehicles.stream_camera import StreamCamera
 

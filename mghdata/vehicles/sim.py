@@ -7,8 +7,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from mghdata.sim.quad import QuadDynamics, QuadSpec
-from mghdata.sim.room import CameraSpec, RoomRenderer, RoomSpec
+from mghdata.quadroom.quad import QuadDynamics, QuadSpec
+from mghdata.quadroom.room import CameraSpec, RoomRenderer, RoomSpec
 from mghdata.vehicles.base import CameraFrame, Observation, Vehicle
 
 _NS = 1_000_000_000

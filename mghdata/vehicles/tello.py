@@ -29,8 +29,8 @@ import av
 import numpy as np
 
 from mghdata.errors import LinkLostError, VehicleError
-from mghdata.sim.quad import GRAVITY
-from mghdata.sim.room import rotation_from_rpy
+from mghdata.quadroom.quad import GRAVITY
+from mghdata.quadroom.room import rotation_from_rpy
 from mghdata.vehicles.base import VIDEO_KEY, CameraFrame, Observation, Vehicle, land_before_closing
 
 STATE_FIELDS = ("pitch", "roll", "yaw", "vgx", "vgy", "vgz", "templ", "temph", "tof", "h", "bat", "baro", "time",

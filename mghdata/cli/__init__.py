@@ -154,11 +154,10 @@ def record(
     from dataclasses import replace
 
     from mghdata.outputs import check_output, remove_path
-    from mghdata.pilots import make_pilot
+    from mghdata.quadroom.quad import QuadSpec
+    from mghdata.quadroom.room import CameraSpec
     from mghdata.recorder import RecordBudget
     from mghdata.recorder import record as run_record
-    from mghdata.sim.quad import QuadSpec
-    from mghdata.sim.room import CameraSpec
     from mghdata.vehicles.sim import SimConfig, SimQuad
 
     budget = RecordBudget(samples=samples, episodes=episodes, duration=duration, max_steps=max_steps)
@@ -169,12 +168,9 @@ def record(
                            realtime=pilot == "keyboard")  # a person flies at the speed of the clock
     except ValueError as exc:
         raise BadArgumentError(str(exc)) from None
-    if pilot.startswith("policy:"):
-        from train.goal_policy import GoalPolicy, PolicyPilot
+    from train.pilots import quad_pilot
 
-        flyer = PolicyPilot(GoalPolicy.load(pilot.removeprefix("policy:")))
-    else:
-        flyer = make_pilot(pilot)
+    flyer = quad_pilot(pilot)
     remove_path(check_output(output, overwrite))
     if source == Source.tello:
         from mghdata.vehicles.guard import guarded
@@ -220,7 +216,7 @@ def emulate_tello(
     """
     import time
 
-    from mghdata.emulators.tello import TelloEmulator, TelloEmulatorConfig
+    from mghdata.vehicles.emulators.tello import TelloEmulator, TelloEmulatorConfig
 
     if not 0 <= loss < 1 or latency < 0:
         raise BadArgumentError(f"--loss must be in [0, 1) and --latency at least 0, got {loss} and {latency}")
@@ -255,7 +251,7 @@ def emulate_mavlink(
     """
     import time
 
-    from mghdata.emulators.mavlink import MavlinkEmulator, MavlinkEmulatorConfig
+    from mghdata.vehicles.emulators.mavlink import MavlinkEmulator, MavlinkEmulatorConfig
 
     kind, _, address = url.partition(":")
     host, _, port = address.rpartition(":")
@@ -274,22 +270,13 @@ def emulate_mavlink(
 
 def _record_coverage(output: Path, pilot: str, episodes: int, seed: int | None, test_trace: bool,
                      overwrite: bool) -> None:
-    from mghdata.coverage_log import BASELINE_PILOTS, baseline_pilot, record_coverage
-    from mghdata.envs.coverage import CoverageEnv
+    from mghdata.coverage.env import CoverageEnv
+    from mghdata.coverage.log import record_coverage
     from mghdata.outputs import check_output, remove_path
-    from train.discrete import TEST_TRACE_SEED, DiscretePolicy
+    from train.discrete import TEST_TRACE_SEED
+    from train.pilots import coverage_pilot
 
-    settings: dict = {}
-    if pilot.startswith("policy:"):
-        policy = DiscretePolicy.load(pilot.removeprefix("policy:"), seed=seed or 0)
-        if policy.meta.get("env") != "coverage":
-            raise BadArgumentError(f"{pilot}: trained on {policy.meta.get('env')}, not the coverage env")
-        settings = {"n_uavs": policy.meta["uavs"], **policy.meta.get("env_options", {})}
-        act = lambda obs, env: policy(obs)  # noqa: E731
-    elif pilot in BASELINE_PILOTS:
-        act = baseline_pilot(pilot, seed)
-    else:
-        raise BadArgumentError(f"--pilot {pilot!r}: coverage pilots are policy:RUN, {', '.join(BASELINE_PILOTS)}")
+    act, settings = coverage_pilot(pilot, seed)
     env = CoverageEnv(fixed_trace_seed=TEST_TRACE_SEED if test_trace else None, **settings)
     remove_path(check_output(output, overwrite))
     rec = record_coverage(env, act, output, episodes, seed=seed, pilot_name=pilot)
@@ -303,7 +290,8 @@ def _record_coverage(output: Path, pilot: str, episodes: int, seed: int | None, 
 def _record_tactical(output: Path, pilot: str, episodes: int, seed: int | None, scenario: str, random_starts: bool,
                      num_envs: int, max_steps: int | None, image_every: int, overwrite: bool) -> None:
     from mghdata.outputs import check_output, remove_path
-    from mghdata.tactical.log import make_env, record_tactical, tactical_pilot
+    from mghdata.tactical.log import make_env, record_tactical
+    from train.pilots import tactical_pilot
 
     make_env(scenario, 1, random_starts, max_steps)  # a bad scenario or argument fails before any file is touched
     flyer = tactical_pilot(pilot, seed)
@@ -356,8 +344,11 @@ def sim_tactical(
 
     if render is not None:
         check_output(render, overwrite)
+    from train.pilots import tactical_pilot
+
     engagement = load_engagement(from_log, episode) if from_log is not None else \
-        simulate(scenario, pilot, seed, random_start, max_steps)
+        simulate(scenario, tactical_pilot(pilot, seed), seed, random_start, max_steps,
+                 pilot_name={"expert": "rules"}.get(pilot, pilot))
     summary = engagement.summary()
     typer.echo(", ".join(f"{k}: {v}" for k, v in summary.items() if v is not None))
     if render is not None:
@@ -409,7 +400,7 @@ def convert(
                    f"{tlog.events} events, {tlog.duration_s:.0f} s; {tlog.skipped_bytes:,} bytes skipped{cut} "
                    f"-> {tlog.path}")
         return
-    from mghdata.lerobot_bridge import lerobot_to_mcap, mcap_to_lerobot
+    from mghdata.lerobot.bridge import lerobot_to_mcap, mcap_to_lerobot
 
     if to is Format.lerobot:
         if path.is_dir():
@@ -434,7 +425,7 @@ def target(output: Output, pixels: Annotated[int, typer.Option(help="Image side 
     import cv2
 
     from mghdata.outputs import check_output
-    from mghdata.target import marker_image
+    from mghdata.quadroom.target import marker_image
 
     if pixels < 100:
         raise BadArgumentError("--pixels must be at least 100")
@@ -457,7 +448,7 @@ def demo(
 
     Example: `mghdata demo -o demo --samples 2000`
     """
-    from mghdata.demo import run_demo
+    from mghdata.cli.demo import run_demo
 
     for line in run_demo(output, samples=samples, seed=seed, overwrite=overwrite, gan_epochs=gan_epochs,
                          real_samples=real_samples):
@@ -597,13 +588,14 @@ def train_gan(
 
     Example: `mghdata train gan --dataset datasets/room-8k -o runs/gan-8k`
     """
+    from eval.world_model import score_run
     from train.gan import GanConfig, train
 
     flags = {"model": model, "epochs": steps, "batch_size": batch_size, "seed": seed, "device": device,
              "previous_action": previous_action}
     cfg = _build_config(GanConfig, config, flags, dataset=str(dataset), output=str(output))
     run = train(cfg, overwrite=overwrite, resume=resume)
-    figures = json.loads((run / "fidelity.json").read_text())
+    figures = score_run(run)
     h = figures["homography"]
     error = "n/a (no scorable pair)" if h["error_mean"] is None else f"{h['error_mean']:.3f} ± {h['error_std']:.3f}"
     typer.echo(f"{run}: homography error {error}, PSNR {figures['psnr']:.1f} dB (held-out episodes)")
@@ -856,7 +848,7 @@ def eval_study(
     Example: `mghdata eval study --dataset datasets/room --rq1 --rq2 --seeds 3 -o reports/mgh-study`;
     `--rq2 --sizes 2000` compares the four variants with scarce expert data.
     """
-    from eval.mgh_study import STUDY_FIELDS, study
+    from eval.studies.mgh import STUDY_FIELDS, study
     from train.mgh import MghConfig
 
     if seeds < 1 or jobs < 1 or gan_epochs < 1:
@@ -953,8 +945,8 @@ def eval_homography_command(
     `mghdata eval homography --study 2000,5000,8000,10000 --dataset datasets/room -o reports/rq3`
     """
     from eval.homography import HomographyConfig
+    from eval.studies.rq3 import study as run_study
     from eval.world_model import eval_homography
-    from eval.world_model import study as run_study
 
     cfg = HomographyConfig(tau=tau, min_inliers=min_inliers, upscale=upscale)
     if study is not None:

@@ -20,9 +20,9 @@ def run_demo(out: str | Path, samples: int = 2000, seed: int = 1, overwrite: boo
     """Run the demo into ``out``; yields progress lines for the terminal."""
     from dataset_tools.info import format_info, info
     from eval.policy import eval_policy
-    from eval.world_model import eval_homography
-    from mghdata.lerobot_bridge import mcap_to_lerobot
-    from mghdata.pilots import ExpertPilot
+    from eval.world_model import eval_homography, score_run
+    from mghdata.lerobot.bridge import mcap_to_lerobot
+    from mghdata.quadroom.pilots import ExpertPilot
     from mghdata.recorder import RecordBudget, record
     from mghdata.vehicles.sim import SimConfig, SimQuad
     from train.gan import GanConfig, train
@@ -47,7 +47,7 @@ def run_demo(out: str | Path, samples: int = 2000, seed: int = 1, overwrite: boo
     yield format_info(info(dataset))
     run = out / "runs" / "gan"
     yield f"4/7 training the GAN world model for {gan_epochs} epochs -> {run}"
-    train(GanConfig(dataset=str(dataset), output=str(run), epochs=gan_epochs, seed=seed))
+    score_run(train(GanConfig(dataset=str(dataset), output=str(run), epochs=gan_epochs, seed=seed)))
     report = out / "reports" / "gan"
     yield f"5/7 scoring it on the dataset (homography similarity, PSNR, drift) -> {report}"
     metrics = eval_homography([run], dataset, report, pairs=300)

@@ -25,8 +25,13 @@ from pathlib import Path
 
 import numpy as np
 
+from dataset_tools.split import split
+from dataset_tools.subsample import subsample
 from eval.report import html_page, html_table, pyplot
+from eval.world_model import score_run
 from mghdata.errors import BadArgumentError
+from train.gan import GanConfig
+from train.gan import train as train_gan
 
 RQ1_SIZES = (2000, 5000, 8000, 10000)
 RQ2_VARIANTS = ("ddpg", "ddpg-her", "ddpg-gan", "mgh")
@@ -45,10 +50,6 @@ def plan(rq1: bool, rq2: bool, sizes: tuple[int, ...], seeds: int) -> list[tuple
 
 def _prepare(dataset: Path, work: Path, sizes: set[int], gan_epochs: int, seed: int) -> None:
     """``work/data-N`` and ``work/gan-N`` for each size, made only where missing."""
-    from dataset_tools.split import split
-    from dataset_tools.subsample import subsample
-    from train.gan import GanConfig, train
-
     source = work / "split" / "train"
     for size in sorted(sizes):
         subset, gan = work / f"data-{size}", work / f"gan-{size}"
@@ -58,8 +59,9 @@ def _prepare(dataset: Path, work: Path, sizes: set[int], gan_epochs: int, seed: 
             subsample(source, subset, samples=size, seed=seed)
         if not (gan / "fidelity.json").exists():  # unfinished: resume from its last epoch, if it has one
             resume = (gan / "checkpoints" / "trainer.pt").exists()
-            train(GanConfig(dataset=str(subset), output=str(gan), epochs=gan_epochs, seed=seed),
-                  overwrite=not resume, resume=resume)
+            train_gan(GanConfig(dataset=str(subset), output=str(gan), epochs=gan_epochs, seed=seed),
+                      overwrite=not resume, resume=resume)
+            score_run(gan)
 
 
 def _finished(run: Path) -> bool:

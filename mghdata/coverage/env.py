@@ -21,7 +21,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from mghdata.sim.coverage import (
+from mghdata.coverage.sim import (
     CoverageConfig,
     CoverageSim,
     decode_joint_action,

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from mghdata.target import marker_image
+from mghdata.quadroom.target import marker_image
 
 # Texture detail per metre for each pyramid level; the renderer picks the level
 # whose detail best matches the pixels a metre covers at ~1.5 m, which avoids aliasing.

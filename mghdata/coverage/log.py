@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from mghdata import __version__
-from mghdata.envs.coverage import CoverageEnv
+from mghdata.coverage.env import CoverageEnv
+from mghdata.coverage.sim import decode_joint_action
 from mghdata.log.schemas import TOPIC_ACTION, TOPIC_COVERAGE, TOPIC_COVERAGE_IMAGE, TOPIC_EPISODE
 from mghdata.log.writer import FlightLogWriter
 from mghdata.recorder import StopRequest
-from mghdata.sim.coverage import decode_joint_action
 
 STEP_NS = 1_000_000_000
 """Log time advances one second per env step (the env has no physical clock)."""

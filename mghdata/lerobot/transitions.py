@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mghdata.datasets import LeRobotFolder
 from mghdata.errors import BadInputError
-from mghdata.lerobot_bridge import IMAGE_KEY
+from mghdata.lerobot.bridge import IMAGE_KEY
+from mghdata.lerobot.folder import LeRobotFolder
 
 _REQUIRED = (IMAGE_KEY, "observation.state", "action", "next.reward", "next.done")
 

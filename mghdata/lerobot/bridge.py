@@ -28,13 +28,13 @@ import cv2
 import numpy as np
 from rich.progress import Progress
 
-from mghdata.datasets import LeRobotEpisode, LeRobotFolder
 from mghdata.errors import BadArgumentError, BadInputError
+from mghdata.lerobot.folder import LeRobotEpisode, LeRobotFolder
 from mghdata.log.reader import FlightLogReader, decode_image
 from mghdata.log.schemas import TOPIC_ACTION, TOPIC_CAMERA, TOPIC_DETECTION, TOPIC_EPISODE, TOPIC_STATE
 from mghdata.log.writer import FlightLogWriter
 from mghdata.outputs import staged_output
-from mghdata.target import DESIRED_GOAL, goal_reached
+from mghdata.quadroom.target import DESIRED_GOAL, goal_reached
 from mghdata.vehicles.base import ACTION_NAMES, STATE_NAMES
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")

@@ -21,7 +21,7 @@ from collections.abc import Callable
 import numpy as np
 
 from mghdata.errors import BadArgumentError
-from mghdata.target import TargetLabel
+from mghdata.quadroom.target import TargetLabel
 from mghdata.vehicles.base import Observation
 
 

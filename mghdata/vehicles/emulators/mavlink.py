@@ -39,8 +39,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mghdata.errors import BadArgumentError
-from mghdata.sim.quad import GRAVITY, QuadDynamics
-from mghdata.sim.room import rotation_from_rpy
+from mghdata.quadroom.quad import GRAVITY, QuadDynamics
+from mghdata.quadroom.room import rotation_from_rpy
 from mghdata.vehicles.mavlink import ARDUPILOT_MODES, PX4_OFFBOARD, enu_from_ned, mavlink
 from mghdata.vehicles.sim import SimConfig
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mghdata.sim.room import rotation_from_rpy
+from mghdata.quadroom.room import rotation_from_rpy
 
 GRAVITY = 9.81
 _YAW_SUBSTEP = 0.02

@@ -21,9 +21,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from mghdata.sim.quad import QuadSpec
-from mghdata.sim.room import CameraSpec
-from mghdata.target import DESIRED_GOAL, goal_reached, sparse_reward
+from mghdata.quadroom.quad import QuadSpec
+from mghdata.quadroom.room import CameraSpec
+from mghdata.quadroom.target import DESIRED_GOAL, goal_reached, sparse_reward
 from mghdata.vehicles.sim import SimConfig, SimQuad
 
 

@@ -26,8 +26,8 @@ import av
 import numpy as np
 
 from mghdata.errors import BadArgumentError
-from mghdata.sim.quad import GRAVITY
-from mghdata.sim.room import CameraSpec, rotation_from_rpy
+from mghdata.quadroom.quad import GRAVITY
+from mghdata.quadroom.room import CameraSpec, rotation_from_rpy
 from mghdata.vehicles.sim import SimConfig, SimQuad
 from mghdata.vehicles.tello import MAX_DATAGRAM
 
