@@ -19,7 +19,7 @@ from mghdata.errors import BadArgumentError
 from mghdata.lerobot.folder import LeRobotFolder
 from mghdata.log.reader import FlightLogReader
 from mghdata.log.schemas import TOPIC_DETECTION
-from train.provenance import dataset_hash
+from train.run import dataset_hash
 
 
 def test_info_counts_episodes_samples_and_success(sim_log: Path, quad_dataset: Path) -> None:

@@ -1,0 +1,180 @@
+"""The run folder every train stage writes (DESIGN.md, "Runs"), so every stage lists, logs and resumes alike.
+
+``RUN/config.yaml`` (the resolved config and its provenance: the git revision and the content hash of
+every input), ``metrics.jsonl`` (one JSON row per episode or epoch; other ``*.jsonl`` streams beside it),
+``tensorboard/`` (tags grouped ``charts/``, ``losses/``, ``eval/`` as CleanRL does), ``checkpoints/``
+(models as safetensors + JSON sidecar, ``trainer.pt`` for ``--resume``) and ``summary.json``, written last.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+import time
+from dataclasses import asdict, fields, is_dataclass, replace
+from pathlib import Path
+from typing import Any, TypeVar
+
+import torch
+import yaml
+
+from mghdata.errors import BadArgumentError, BadInputError
+from mghdata.outputs import check_output, remove_path
+from train.checkpoint import TRAINER_FILE, load_trainer, save_trainer
+
+TAG_GROUPS = ("charts/", "losses/", "eval/")
+Config = TypeVar("Config")
+
+
+class Run:
+    """One run folder: made fresh (``overwrite`` to replace one) or reopened to ``resume`` from its trainer
+    checkpoint; ``provenance`` adds facts (input sizes, a world model's fidelity) to the inputs' hashes."""
+
+    def __init__(self, cfg: Any, *, overwrite: bool = False, resume: bool = False,
+                 inputs: dict[str, str | Path | None] | None = None, provenance: dict | None = None) -> None:
+        self.path = Path(cfg.output)
+        self.resumed = resume
+        if resume:
+            if not self.trainer_path.exists():
+                raise BadInputError("has no checkpoint to resume from (checkpoints/trainer.pt)", self.path)
+        else:
+            remove_path(check_output(self.path, overwrite))
+            (self.path / "checkpoints").mkdir(parents=True)
+            facts = {"git_revision": git_revision(),
+                     **{f"{name}_hash": input_hash(p) for name, p in (inputs or {}).items() if p},
+                     **(provenance or {})}
+            (self.path / "config.yaml").write_text(yaml.safe_dump({**config_dict(cfg), "provenance": facts},
+                                                                  sort_keys=False))
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.tensorboard = SummaryWriter(str(self.path / "tensorboard"))
+        self._streams: dict[str, Any] = {}
+        self.started = time.time()
+
+    @property
+    def checkpoints(self) -> Path:
+        return self.path / "checkpoints"
+
+    @property
+    def trainer_path(self) -> Path:
+        return self.checkpoints / TRAINER_FILE
+
+    def log(self, row: dict, stream: str = "metrics") -> None:
+        """One JSON row of ``STREAM.jsonl`` (appended, flushed: a crash keeps every row written)."""
+        if stream not in self._streams:
+            self._streams[stream] = (self.path / f"{stream}.jsonl").open("a")
+        self._streams[stream].write(json.dumps(row) + "\n")
+        self._streams[stream].flush()
+
+    def scalars(self, step: int, values: dict[str, float | None]) -> None:
+        """TensorBoard scalars at ``step``; every tag is in one of :data:`TAG_GROUPS`."""
+        for tag, value in values.items():
+            if not tag.startswith(TAG_GROUPS):
+                raise ValueError(f"TensorBoard tag {tag!r} is outside {TAG_GROUPS}")
+            if value is not None:
+                self.tensorboard.add_scalar(tag, float(value), step)
+
+    def save_trainer(self, state: dict) -> None:
+        save_trainer(self.trainer_path, state)
+
+    def load_trainer(self, device: str | torch.device = "cpu") -> dict:
+        return load_trainer(self.trainer_path, device)
+
+    def finish(self, summary: dict) -> Path:
+        """Write ``summary.json`` (the run's headline figures; its presence marks the run finished) and close."""
+        (self.path / "summary.json").write_text(json.dumps(summary, indent=2, default=_plain))
+        self.close()
+        return self.path
+
+    def close(self) -> None:
+        for stream in self._streams.values():
+            stream.close()
+        self._streams.clear()
+        self.tensorboard.close()
+
+    def __enter__(self) -> Run:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def config_dict(cfg: Any) -> dict:
+    """A config dataclass as plain YAML-able values (tuples as lists)."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(cfg).items()}
+
+
+def saved_config(cls: type[Config], run: str | Path, **changes: Any) -> Config:
+    """The config ``run`` was started with (its ``config.yaml``), with ``changes`` that are not None applied:
+    what ``--resume`` continues (``--steps`` may raise the budget)."""
+    path = Path(run) / "config.yaml"
+    try:
+        saved = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError):
+        raise BadInputError("is not a run folder (no readable config.yaml)", run) from None
+    if not isinstance(saved, dict):
+        raise BadInputError("is not a run folder (config.yaml is not a mapping)", run)
+    names = {f.name for f in fields(cls)}
+    known = {k: tuple(v) if isinstance(v, list) else v for k, v in saved.items() if k in names}
+    try:
+        cfg = cls(**known)
+    except TypeError as exc:
+        raise BadInputError(f"config.yaml does not fit this version's settings ({exc})", run) from None
+    return replace(cfg, **{k: v for k, v in changes.items() if v is not None})
+
+
+def torch_device(name: str) -> torch.device:
+    """``auto`` (CUDA where present, else the CPU), ``cpu`` or ``cuda``."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name not in ("cpu", "cuda"):
+        raise BadArgumentError(f"--device must be auto, cpu or cuda, got {name!r}")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise BadArgumentError("--device cuda: no CUDA device on this machine")
+    return torch.device(name)
+
+
+def _plain(value: object) -> object:
+    return asdict(value) if is_dataclass(value) else str(value)
+
+
+def input_hash(path: str | Path) -> str:
+    """Content hash of an input: a dataset or run folder (every file), or one file."""
+    path = Path(path)
+    if path.is_dir():
+        return dataset_hash(path)
+    digest = hashlib.sha256(_canonical_bytes(path) if path.exists() else b"")
+    return digest.hexdigest()[:16]
+
+
+def dataset_hash(root: str | Path) -> str:
+    """Content hash of a dataset's files (provenance of every run).
+
+    JSON files are hashed as their sorted-key form: lerobot writes ``meta/stats.json``
+    with its keys in set order, which changes with Python's per-process hash seed,
+    so the same data written twice would otherwise hash differently.
+    """
+    digest = hashlib.sha256()
+    for path in sorted(Path(root).rglob("*")):
+        if path.is_file():
+            digest.update(str(path.relative_to(root)).encode())
+            digest.update(_canonical_bytes(path))
+    return digest.hexdigest()[:16]
+
+
+def _canonical_bytes(path: Path) -> bytes:
+    if path.suffix == ".json":
+        try:
+            return json.dumps(json.loads(path.read_text()), sort_keys=True).encode()
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            pass  # not valid JSON: its bytes are its content
+    return path.read_bytes()
+
+
+def git_revision() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              cwd=Path(__file__).parent, timeout=5).stdout.strip() or "unknown"
+    except OSError:
+        return "unknown"
