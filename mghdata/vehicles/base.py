@@ -90,11 +90,31 @@ class Vehicle(ABC):
         self.close()
 
 
-def land_before_closing(vehicle: Vehicle) -> None:
-    """Land a real vehicle that is being closed while flying; a failure (the link is gone) is logged, not
-    raised, so that closing its link goes on."""
-    if getattr(vehicle, "flying", False):
+class RealVehicle(Vehicle):
+    """A vehicle that really flies (a Tello, an autopilot): it lands, and closing it while in the air lands it
+    first, whatever else fails, before its link is let go."""
+
+    flying: bool = False
+    _closed: bool = False
+
+    @abstractmethod
+    def land(self) -> None:
+        """Stop, land and wait until down (briefly on a lost link)."""
+
+    @abstractmethod
+    def _release(self) -> None:
+        """Stop the link's threads and close its sockets."""
+
+    def close(self) -> None:
+        """Land if flying (a failed landing is logged: the link is gone), then release the link; safe twice."""
+        if self._closed:
+            return
+        self._closed = True
         try:
-            vehicle.land()
-        except VehicleError as exc:
-            log.warning("%s: landing on close failed: %s", vehicle.name, exc)
+            if self.flying:
+                try:
+                    self.land()
+                except VehicleError as exc:
+                    log.warning("%s: landing on close failed: %s", self.name, exc)
+        finally:
+            self._release()

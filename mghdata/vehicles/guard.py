@@ -33,7 +33,7 @@ import numpy as np
 
 from mghdata.errors import BadArgumentError, VehicleError
 from mghdata.quadroom.room import RoomSpec
-from mghdata.vehicles.base import Observation, Vehicle
+from mghdata.vehicles.base import Observation, RealVehicle, Vehicle
 from mghdata.vehicles.sim import SimQuad
 
 BATTERY_KEY = "battery_pct"
@@ -208,11 +208,11 @@ class SafetyGuard(Vehicle):
         return obs
 
     def _land(self, kind: str, **detail: object) -> None:
-        """Stop and hover, then land (the vehicle's ``land()``, or else its ``end_episode()``)."""
+        """Stop and hover, then land (a real vehicle's ``land()``; the simulator's ``end_episode()``)."""
         self._event(kind, **detail, response="land")
         self._held = None
         self.vehicle.command(np.zeros(4))
-        getattr(self.vehicle, "land", self.vehicle.end_episode)()
+        self.vehicle.land() if isinstance(self.vehicle, RealVehicle) else self.vehicle.end_episode()
         self.landed_by = kind
         if kind in _GROUNDING:
             self.grounded_by = kind

@@ -40,7 +40,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from mghdata.errors import BadArgumentError, LinkLostError, VehicleError
 from mghdata.quadroom.quad import GRAVITY
 from mghdata.quadroom.room import CameraSpec, RoomRenderer, rotation_from_rpy
-from mghdata.vehicles.base import CameraFrame, Observation, Vehicle, land_before_closing
+from mghdata.vehicles.base import CameraFrame, Observation, RealVehicle
 from mghdata.vehicles.stream_camera import StreamCamera
 
 log = logging.getLogger(__name__)
@@ -134,7 +134,7 @@ def stick_setpoint(action: np.ndarray, yaw_enu: float, config: MavlinkConfig) ->
     return enu_from_ned(world), float(yaw * config.max_yaw_rate)
 
 
-class MavlinkVehicle(Vehicle):
+class MavlinkVehicle(RealVehicle):
     """An autopilot flown by velocity set-points; connecting and the handshake happen on construction.
 
     Episodes are flown back to back in the air: ``start_episode`` takes off only when
@@ -156,7 +156,6 @@ class MavlinkVehicle(Vehicle):
         self.granted: dict[str, bool] = {}
         self.target: tuple[int, int] | None = None
         self.autopilot: int | None = None
-        self._closed = False
         self._stop = threading.Event()
         self._send_lock = threading.Lock()
         self._data = threading.Condition()  # the reader's messages, acks and heartbeat times
@@ -229,20 +228,13 @@ class MavlinkVehicle(Vehicle):
         if not lost:
             self._wait_for(lambda: not self._armed(), self.config.land_timeout_s, "to land and disarm")
 
-    def close(self) -> None:
-        """Land if flying (errors aside), stop the reader, close the link; safe to call twice."""
-        if self._closed:
-            return
-        self._closed = True
-        try:
-            land_before_closing(self)
-        finally:
-            self._stop.set()
-            if self._reader.is_alive():
-                self._reader.join()
-            self._conn.close()
-            if self._stream is not None:
-                self._stream.close()
+    def _release(self) -> None:
+        self._stop.set()
+        if self._reader.is_alive():
+            self._reader.join()
+        self._conn.close()
+        if self._stream is not None:
+            self._stream.close()
 
     def describe(self) -> dict:
         return {**super().describe(), "mavlink": asdict(self.config), "target": self.target,

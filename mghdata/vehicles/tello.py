@@ -31,7 +31,7 @@ import numpy as np
 from mghdata.errors import LinkLostError, VehicleError
 from mghdata.quadroom.quad import GRAVITY
 from mghdata.quadroom.room import rotation_from_rpy
-from mghdata.vehicles.base import VIDEO_KEY, CameraFrame, Observation, Vehicle, land_before_closing
+from mghdata.vehicles.base import VIDEO_KEY, CameraFrame, Observation, RealVehicle
 
 STATE_FIELDS = ("pitch", "roll", "yaw", "vgx", "vgy", "vgz", "templ", "temph", "tof", "h", "bat", "baro", "time",
                 "agx", "agy", "agz")
@@ -101,7 +101,7 @@ def has_keyframe(access_unit: bytes) -> bool:
     return any(m.group(1)[0] & 0x1F == _IDR for m in _NAL_START.finditer(access_unit))
 
 
-class TelloVehicle(Vehicle):
+class TelloVehicle(RealVehicle):
     """A Tello flown through its SDK; connecting (``command``, then ``streamon``) happens on construction.
 
     Episodes are flown back to back in the air: ``start_episode`` takes off only when
@@ -117,7 +117,6 @@ class TelloVehicle(Vehicle):
         self.flying = False
         self.malformed_state_packets = 0
         self.video_decode_errors = 0
-        self._closed = False
         self._stop = threading.Event()
         self._request_lock = threading.Lock()  # one command awaiting its reply at a time
         self._data_lock = threading.Lock()     # what the listener threads hand to observe()
@@ -197,19 +196,12 @@ class TelloVehicle(Vehicle):
                                                        and (begun or start["h"] <= _DOWN_CM)))
         self.flying = False
 
-    def close(self) -> None:
-        """Land if flying (one try), stop the listeners, close the sockets."""
-        if self._closed:
-            return
-        self._closed = True
-        try:
-            land_before_closing(self)
-        finally:
-            self._stop.set()
-            for thread in self._threads:
-                thread.join()
-            for sock in self._sockets:
-                sock.close()
+    def _release(self) -> None:
+        self._stop.set()
+        for thread in self._threads:
+            thread.join()
+        for sock in self._sockets:
+            sock.close()
 
     def describe(self) -> dict:
         return {**super().describe(), "tello": asdict(self.config), "sdk_reply": getattr(self, "sdk", None)}

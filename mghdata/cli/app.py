@@ -1,0 +1,60 @@
+"""The ``mghdata`` command's typer apps and the small parsers its sub-commands share."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from mghdata.errors import BadArgumentError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode="markdown",
+                  help="Offline-data-first toolkit for drone RL: record flights to MCAP, convert to LeRobot, "
+                       "and work with the datasets.\n\nExample: `mghdata demo`")
+dataset_app = typer.Typer(no_args_is_help=True, help="Operations on LeRobot datasets and MCAP flight logs.")
+train_app = typer.Typer(no_args_is_help=True, help="Train stages; each writes a run folder.")
+eval_app = typer.Typer(no_args_is_help=True, help="Evaluations; each writes report.html, metrics.json and PNGs.")
+sim_app = typer.Typer(no_args_is_help=True, help="Run a simulator directly and watch it.")
+emulate_app = typer.Typer(no_args_is_help=True, help="A real vehicle's wire protocol on this machine, flown by the "
+                                                     "simulator.")
+for _name, _sub in (("dataset", dataset_app), ("train", train_app), ("eval", eval_app), ("sim", sim_app),
+                    ("emulate", emulate_app)):
+    app.add_typer(_sub, name=_name)
+
+Overwrite = Annotated[bool, typer.Option("--overwrite", help="Replace an existing output.")]
+Output = Annotated[Path, typer.Option("-o", "--output", help="Output path.")]
+
+
+def camera_size(text: str) -> tuple[int, int]:
+    """``"320x240"`` -> ``(320, 240)``; a user error names the option."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise BadArgumentError(f"--camera-size must look like 320x240, got {text!r}") from None
+    if w < 8 or h < 8:
+        raise BadArgumentError(f"--camera-size {text} is too small (minimum 8x8)")
+    return w, h
+
+
+def int_list(text: str | None, option: str) -> list[int] | None:
+    """``"2000,5000"`` -> ``[2000, 5000]``; a user error names the option."""
+    if text is None:
+        return None
+    try:
+        return [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise BadArgumentError(f"{option} must be a comma-separated list of integers, got {text!r}") from None
+
+
+def print_json(summary: dict) -> None:
+    typer.echo(json.dumps(summary, indent=2, default=str))
+
+
+def finish_recording(line: str, interrupted: bool) -> None:
+    """The last line of a recording; Ctrl-C exits 130 after the file was closed cleanly."""
+    if interrupted:
+        typer.echo(f"interrupted: {line} (closed cleanly)", err=True)
+        raise typer.Exit(130)
+    typer.echo(line)

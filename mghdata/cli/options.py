@@ -1,0 +1,184 @@
+"""A train stage's config dataclass is its command line: flags, defaults and help come from the dataclass.
+
+``stage_command(Config, flags, run)`` builds a typer command whose options are the named
+fields of ``Config``: the type from the field's annotation, the help from the field's
+docstring and the default from the dataclass (shown, never restated). Every stage also gets
+the shared flags of DESIGN.md: ``-o``, ``--config``, ``--overwrite``, ``--resume``, and
+``--steps``/``--seed``/``--device`` for the fields that hold them. Resolution order: the
+dataclass default, then ``--config FILE`` (unknown keys refused), then the flags given;
+``--resume`` starts from the run's own ``config.yaml`` instead.
+"""
+
+from __future__ import annotations
+
+import ast
+import inspect
+import textwrap
+import types
+import typing
+from collections.abc import Callable
+from dataclasses import MISSING, Field, dataclass, fields
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from mghdata.errors import BadArgumentError
+
+RUN_FOLDER_KEYS = {"provenance", "architecture"}
+"""Keys a run's ``config.yaml`` holds beside the settings, so a run's config can be given back to ``--config``."""
+
+
+@dataclass(frozen=True)
+class Flag:
+    """How one config field appears on the command line: its option names (default ``--field-name``)."""
+
+    field: str
+    names: tuple[str, ...] = ()
+    required: bool = False
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """The docstring under each field of a dataclass and its bases (the string statement after the field)."""
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        try:
+            tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
+        except (OSError, TypeError):
+            continue
+        body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
+        for statement, following in zip(body, body[1:]):
+            if (isinstance(statement, ast.AnnAssign) and isinstance(statement.target, ast.Name)
+                    and isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant)
+                    and isinstance(following.value.value, str)):
+                docs[statement.target.id] = " ".join(following.value.value.split())
+    return docs
+
+
+def _default(f: Field) -> Any:
+    if f.default is not MISSING:
+        return f.default
+    if f.default_factory is not MISSING:
+        return f.default_factory()
+    return MISSING
+
+
+def _base_type(annotation: Any) -> Any:
+    """``int | None`` -> ``int``; other annotations as they are."""
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(annotation) if a is not type(None)]
+        return args[0] if len(args) == 1 else str
+    return annotation
+
+
+def _help(doc: str, default: Any) -> str:
+    if default is MISSING:
+        return doc
+    shown = "none" if default is None else ("yes" if default is True else "no" if default is False else default)
+    return f"{doc} [default: {shown}]".strip()
+
+
+def _option(flag: Flag, f: Field, hint: Any, doc: str) -> inspect.Parameter:
+    kind = _base_type(hint)
+    if kind is bool:
+        names = flag.names or (f"--{f.name.replace('_', '-')}/--no-{f.name.replace('_', '-')}",)
+    else:
+        names = flag.names or (f"--{f.name.replace('_', '-')}",)
+    default = _default(f)
+    option = typer.Option(*names, help=_help(doc, default), show_default=False)
+    return inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY,
+                             default=... if flag.required else None,
+                             annotation=Annotated[kind if flag.required else kind | None, option])
+
+
+def _check_types(cls: type, values: dict, source: str) -> dict:
+    """Values of a YAML config checked against the fields' types (tuples from lists); one line per mistake."""
+    hints = typing.get_type_hints(cls)
+    out = {}
+    for key, value in values.items():
+        kind, optional = _base_type(hints[key]), typing.get_origin(hints[key]) in (typing.Union, types.UnionType)
+        if value is None and optional:
+            out[key] = None
+            continue
+        if typing.get_origin(kind) is tuple and isinstance(value, list):
+            value = tuple(value)
+        ok = {int: lambda v: isinstance(v, int) and not isinstance(v, bool),
+              float: lambda v: isinstance(v, int | float) and not isinstance(v, bool),
+              bool: lambda v: isinstance(v, bool), str: lambda v: isinstance(v, str)}.get(kind, lambda v: True)
+        if not ok(value):
+            name = getattr(kind, "__name__", str(kind))
+            raise BadArgumentError(f"{source}: {key} must be {name}, got {value!r}")
+        out[key] = float(value) if kind is float else value
+    return out
+
+
+def read_config(cls: type, path: Path | None) -> dict:
+    """The settings of ``cls`` in a YAML file; a key that is not one of its fields is refused, naming it."""
+    import yaml
+
+    if path is None:
+        return {}
+    try:
+        values = yaml.safe_load(path.read_text()) or {}
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise BadArgumentError(f"{path}: unreadable config ({exc.__class__.__name__})") from None
+    if not isinstance(values, dict):
+        raise BadArgumentError(f"{path}: a config file must be a YAML mapping of settings")
+    names = {f.name for f in fields(cls)}
+    unknown = sorted(set(map(str, values)) - names - RUN_FOLDER_KEYS)
+    if unknown:
+        raise BadArgumentError(f"{path}: unknown setting{'s' if len(unknown) > 1 else ''} "
+                               f"{', '.join(unknown)} (not fields of {cls.__name__})")
+    return _check_types(cls, {k: v for k, v in values.items() if k in names}, str(path))
+
+
+def build_config(cls: type, config: Path | None, flags: dict, **fixed: Any) -> Any:
+    """``cls`` from its defaults, ``--config`` and the flags given (None: not given), then ``fixed``."""
+    given = {k: v for k, v in flags.items() if v is not None}
+    try:
+        return cls(**{**read_config(cls, config), **given, **fixed})
+    except TypeError as exc:
+        raise BadArgumentError(f"bad config: {exc}") from None
+
+
+Shared = {
+    "output": (Path, typer.Option("-o", "--output", help="Run folder to write (or, with --resume, to continue).")),
+    "config": (Path | None, typer.Option(help="YAML file of the stage's settings (field: value); flags override "
+                                              "it; a run's own config.yaml works too.")),
+    "overwrite": (bool, typer.Option("--overwrite", help="Replace an existing run folder.")),
+    "resume": (bool, typer.Option("--resume", help="Continue the run in -o from its last checkpoint, with its "
+                                                    "own settings (flags given, e.g. --steps, change them).")),
+}
+
+
+def stage_command(cls: type, flags: list[Flag], run: Callable[..., None], doc: str,
+                  fixed: Callable[[dict], dict] | None = None) -> Callable[..., None]:
+    """A typer command over ``cls``: one option per ``flags`` entry plus the shared flags; it builds the
+    config (or reloads it with ``--resume``) and calls ``run(cfg, overwrite=, resume=)``. ``fixed`` maps the
+    given flags to fields the command sets itself (e.g. the output folder)."""
+    hints = typing.get_type_hints(cls)
+    docs = field_docs(cls)
+    by_name = {f.name: f for f in fields(cls)}
+    params = [_option(flag, by_name[flag.field], hints[flag.field], docs.get(flag.field, "")) for flag in flags]
+    params += [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY,
+                                 default=... if name == "output" else (False if kind is bool else None),
+                                 annotation=Annotated[kind, option]) for name, (kind, option) in Shared.items()]
+
+    def command(**values: Any) -> None:
+        from train.run import saved_config
+
+        output, config = values.pop("output"), values.pop("config")
+        overwrite, resume = values.pop("overwrite"), values.pop("resume")
+        extra = {"output": str(output), **(fixed(values) if fixed else {})}
+        if resume:
+            if config is not None:
+                raise BadArgumentError("--resume continues a run with its own config.yaml; drop --config")
+            cfg = saved_config(cls, output, **values)
+        else:
+            cfg = build_config(cls, config, values, **extra)
+        run(cfg, overwrite=overwrite, resume=resume)
+
+    command.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
+    command.__annotations__ = {p.name: p.annotation for p in params}
+    command.__doc__ = doc
+    return command

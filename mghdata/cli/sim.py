@@ -1,0 +1,130 @@
+"""``mghdata sim tactical`` (fly or replay one engagement) and ``mghdata emulate tello|mavlink`` (a real vehicle's
+wire protocol on this machine, flown by the simulator)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from mghdata.cli.app import Overwrite, emulate_app, sim_app
+from mghdata.cli.app import camera_size as camera_size_of
+from mghdata.errors import BadArgumentError
+
+
+@sim_app.command("tactical")
+def sim_tactical(
+    scenario: Annotated[str, typer.Option(help="A built-in scenario (a2a-3v3, a2g-3v3, a2g-3v2) or a scenario "
+                                               "YAML file.")] = "a2a-3v3",
+    pilot: Annotated[str, typer.Option(help="Who flies the agents: rules (the rule-based F-16s), random or "
+                                            "policy:RUN (a `train bc`/`train ppo` run).")] = "rules",
+    seed: Annotated[int | None, typer.Option(help="Seed: the same seed flies the same episode.")] = None,
+    random_start: Annotated[bool, typer.Option("--random-start", help="Randomise the start.")] = False,
+    max_steps: Annotated[int | None, typer.Option(help="Episode horizon in 1 s steps [default: the "
+                                                       "scenario's, 250].")] = None,
+    render: Annotated[Path | None, typer.Option(help="Write a self-contained HTML replay (animated top-down "
+                                                     "view, event list) here.")] = None,
+    from_log: Annotated[Path | None, typer.Option(help="Replay an episode of this tactical log instead of "
+                                                       "flying one.")] = None,
+    episode: Annotated[int, typer.Option(help="With --from-log: which episode.")] = 0,
+    size: Annotated[int, typer.Option(help="Replay picture size in pixels.")] = 480,
+    overwrite: Overwrite = False,
+) -> None:
+    """Fly one tactical engagement (or take one from a log), print its outcome, and render a replay.
+
+    Examples:
+
+    `mghdata sim tactical --scenario a2a-3v3 --seed 1 --pilot rules --render replay.html`
+
+    `mghdata sim tactical --from-log flights/cgf-a2g.mcap --episode 3 --render replay.html`
+    """
+    from mghdata.outputs import check_output
+    from mghdata.tactical.replay import from_log as load_engagement
+    from mghdata.tactical.replay import simulate, write_replay
+
+    if render is not None:
+        check_output(render, overwrite)
+    from train.pilots import tactical_pilot
+
+    engagement = load_engagement(from_log, episode) if from_log is not None else \
+        simulate(scenario, tactical_pilot(pilot, seed), seed, random_start, max_steps,
+                 pilot_name={"expert": "rules"}.get(pilot, pilot))
+    summary = engagement.summary()
+    typer.echo(", ".join(f"{k}: {v}" for k, v in summary.items() if v is not None))
+    if render is not None:
+        typer.echo(f"replay -> {write_replay(engagement, render, size=size, overwrite=overwrite)}")
+
+
+@emulate_app.command("tello")
+def emulate_tello(
+    host: Annotated[str, typer.Option(help="Address to listen on.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="SDK command port.")] = 8889,
+    loss: Annotated[float, typer.Option(help="Probability of dropping each datagram.")] = 0.0,
+    latency: Annotated[float, typer.Option(help="Seconds of delay on everything sent.")] = 0.0,
+    drop_after: Annotated[float | None, typer.Option(help="Go silent after this many seconds (a lost "
+                                                          "link).")] = None,
+    video_stall_after: Annotated[float | None, typer.Option(help="Stop sending video after this many seconds "
+                                                                 "(state and replies go on).")] = None,
+    video_stall_for: Annotated[float | None, typer.Option(help="How long the video stall lasts (default: for "
+                                                               "good).")] = None,
+    camera_size: Annotated[str, typer.Option(help="Video resolution WxH.")] = "960x720",
+) -> None:
+    """A Tello on this machine until Ctrl-C: SDK commands, 10 Hz state to port 8890, H.264 to port 11111.
+
+    Example: `mghdata emulate tello`, then in another terminal `mghdata record --source tello --tello-host
+    127.0.0.1 --pilot random --duration 20 -o flights/emulated.mcap`
+    """
+    import time
+
+    from mghdata.vehicles.emulators.tello import TelloEmulator, TelloEmulatorConfig
+
+    if not 0 <= loss < 1 or latency < 0:
+        raise BadArgumentError(f"--loss must be in [0, 1) and --latency at least 0, got {loss} and {latency}")
+    if video_stall_for is not None and (video_stall_after is None or video_stall_for <= 0):
+        raise BadArgumentError("--video-stall-for needs --video-stall-after and must be more than 0")
+    config = TelloEmulatorConfig(host=host, command_port=port, camera_size=camera_size_of(camera_size), loss=loss,
+                                 latency_s=latency, drop_after_s=drop_after, video_stall_after_s=video_stall_after,
+                                 video_stall_for_s=video_stall_for)
+    with TelloEmulator(config):
+        typer.echo(f"Tello emulator on {host}:{port} (state -> port {config.state_port}, video -> port "
+                   f"{config.video_port}); Ctrl-C stops it")
+        while True:
+            time.sleep(1)
+
+
+@emulate_app.command("mavlink")
+def emulate_mavlink(
+    url: Annotated[str, typer.Option(help="Where to serve: tcp:HOST:PORT.")] = "tcp:127.0.0.1:5760",
+    arm_ready: Annotated[float, typer.Option(help="Seconds after start before arming is accepted (SITL: "
+                                                  "~40).")] = 0.0,
+    origin_delay: Annotated[float, typer.Option(help="Seconds after start before the local position and GUIDED "
+                                                     "(SITL: ~18).")] = 0.0,
+    drop_after: Annotated[float | None, typer.Option(help="Go silent after this many seconds (a lost "
+                                                          "link).")] = None,
+    autopilot: Annotated[str, typer.Option(help="ardupilot (ArduCopter: GUIDED, NAV_TAKEOFF) or px4 (OFFBOARD, "
+                                                "PX4 modes).")] = "ardupilot",
+) -> None:
+    """An ArduCopter (or a PX4) on this machine until Ctrl-C: MAVLink 2 over TCP, flown by the QuadRoom physics.
+
+    Example: `mghdata emulate mavlink`, then in another terminal `mghdata record --source mavlink --pilot random
+    --duration 20 -o flights/emulated.mcap` (or `mavproxy.py --master tcp:127.0.0.1:5760`)
+    """
+    import time
+
+    from mghdata.vehicles.emulators.mavlink import MavlinkEmulator, MavlinkEmulatorConfig
+
+    kind, _, address = url.partition(":")
+    host, _, port = address.rpartition(":")
+    if kind != "tcp" or not host or not port.isdigit():
+        raise BadArgumentError(f"--url must look like tcp:127.0.0.1:5760, got {url!r}")
+    if arm_ready < 0 or origin_delay < 0:
+        raise BadArgumentError(f"--arm-ready and --origin-delay must be at least 0, got {arm_ready} and "
+                               f"{origin_delay}")
+    config = MavlinkEmulatorConfig(host=host, port=int(port), arm_ready_s=arm_ready, origin_s=origin_delay,
+                                   drop_after_s=drop_after, autopilot=autopilot)
+    with MavlinkEmulator(config) as emulator:
+        name = "PX4" if autopilot == "px4" else "ArduCopter"
+        typer.echo(f"MAVLink emulator ({name}, system 1) on {emulator.url}; Ctrl-C stops it")
+        while True:
+            time.sleep(1)
