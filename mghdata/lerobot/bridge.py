@@ -18,7 +18,7 @@ import os
 import queue
 import threading
 import warnings
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -205,58 +205,70 @@ def _remove_empty_dirs(path: Path) -> None:
             path.rmdir()
 
 
+def _write_dataset(out: Path, overwrite: bool, progress: bool, source: Path, episodes: Iterable[list[dict] | None],
+                   **create: object) -> ConversionSummary:
+    """Write each episode's frames (``None``: an episode too short to keep) through ``lerobot`` into a dataset
+    staged beside ``out`` and moved into place only when complete; ``create`` goes to ``LeRobotDataset.create``."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    written = frames = skipped = 0
+    with staged_output(out, overwrite) as staging, _lerobot_writing(), Progress(disable=not progress) as bar:
+        task = bar.add_task("converting episodes", total=None)
+        dataset = LeRobotDataset.create(root=staging, use_videos=False, **create)
+        for episode in episodes:
+            if episode is None:
+                skipped += 1
+                continue
+            for frame in episode:
+                dataset.add_frame(frame)
+            dataset.save_episode()
+            written += 1
+            frames += len(episode)
+            bar.advance(task)
+        if written == 0:
+            raise BadInputError("has no complete episode to convert", source)
+        dataset.finalize()
+        _remove_empty_dirs(staging / "images")
+    return ConversionSummary(out, written, frames, skipped)
+
+
 def mcap_to_lerobot(log_path: str | Path, out: str | Path, image_size: int = 64, repo_id: str | None = None,
                     overwrite: bool = False, progress: bool = True, workers: int = 1,
                     image_writer_threads: int = 0) -> ConversionSummary:
     """Convert a flight log to a LeRobot dataset at ``out`` (written whole or not at all)."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
     if not 8 <= image_size <= 1024:
         raise BadArgumentError(f"--image-size must be between 8 and 1024, got {image_size}")
     reader = FlightLogReader(log_path)
     if reader.recording().get("source") == "tactical":
         return tactical_to_lerobot(reader, out, repo_id=repo_id, overwrite=overwrite, progress=progress)
     recording = _check_log(reader)
-    fps = round(float(recording.get("control_rate_hz", 5)))
     action_dim = len(recording.get("action_names", ACTION_NAMES))
     desired = np.asarray(recording.get("desired_goal", DESIRED_GOAL), np.float32)
-    out = Path(out)
-    episodes = frames = skipped = 0
-    with staged_output(out, overwrite) as staging, _lerobot_writing(), Progress(disable=not progress) as bar:
-        task = bar.add_task("converting episodes", total=None)
-        dataset = LeRobotDataset.create(
-            repo_id=repo_id or f"mghdata/{out.name}", fps=fps, features=quad_features(image_size, action_dim),
-            root=staging, robot_type=recording.get("vehicle", "quadcopter"), use_videos=False,
-            image_writer_threads=image_writer_threads)
+
+    def episodes() -> Iterator[list[dict] | None]:
         for episode, images in _prepared_episodes(reader, image_size, workers):
             n = min(len(episode.actions), len(episode.states) - 1, len(episode.goals) - 1)
             if n < 1:
-                skipped += 1
+                yield None
                 continue
             terminated = episode.outcome in ("success", "collision")
-            for k in range(n + 1):
-                last = k == n
-                dataset.add_frame({
-                    IMAGE_KEY: images[k],
-                    "observation.state": np.asarray(episode.states[k], np.float32),
-                    "observation.achieved_goal": np.asarray(episode.goals[k], np.float32),
-                    "observation.desired_goal": desired,
-                    "action": np.zeros(action_dim, np.float32) if last
-                    else np.asarray(episode.actions[k], np.float32),
-                    "next.reward": np.array([0.0 if last else episode.rewards[k + 1]], np.float32),
-                    "next.done": np.array([terminated and k >= n - 1]),
-                    "next.success": np.array([False if last else episode.successes[k + 1]]),
-                    "task": TASK,
-                })
-            dataset.save_episode()
-            episodes += 1
-            frames += n + 1
-            bar.advance(task)
-        if episodes == 0:
-            raise BadInputError("has no complete episode to convert", reader.path)
-        dataset.finalize()
-        _remove_empty_dirs(staging / "images")
-    return ConversionSummary(out, episodes, frames, skipped)
+            yield [{
+                IMAGE_KEY: images[k],
+                "observation.state": np.asarray(episode.states[k], np.float32),
+                "observation.achieved_goal": np.asarray(episode.goals[k], np.float32),
+                "observation.desired_goal": desired,
+                "action": np.zeros(action_dim, np.float32) if k == n else np.asarray(episode.actions[k], np.float32),
+                "next.reward": np.array([0.0 if k == n else episode.rewards[k + 1]], np.float32),
+                "next.done": np.array([terminated and k >= n - 1]),
+                "next.success": np.array([False if k == n else episode.successes[k + 1]]),
+                "task": TASK,
+            } for k in range(n + 1)]
+
+    out = Path(out)
+    return _write_dataset(out, overwrite, progress, reader.path, episodes(), repo_id=repo_id or f"mghdata/{out.name}",
+                          fps=round(float(recording.get("control_rate_hz", 5))),
+                          features=quad_features(image_size, action_dim),
+                          robot_type=recording.get("vehicle", "quadcopter"), image_writer_threads=image_writer_threads)
 
 
 def tactical_to_lerobot(log: str | Path | FlightLogReader, out: str | Path, repo_id: str | None = None,
@@ -271,8 +283,6 @@ def tactical_to_lerobot(log: str | Path | FlightLogReader, out: str | Path, repo
     by the horizon), and ``agent_index`` / ``log_episode`` to find the agents of one engagement.
     As for the quadcopter, the last frame is the terminal observation: no-op action, reward 0.
     """
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
     from mghdata.log.schemas import TOPIC_TACTICAL_OBSERVATION, TOPIC_TACTICAL_REWARD
     from mghdata.tactical.log import TERMINAL_OUTCOMES, check_tactical_log, iter_tactical_episodes, tactical_features
 
@@ -281,52 +291,41 @@ def tactical_to_lerobot(log: str | Path | FlightLogReader, out: str | Path, repo
     features = tactical_features(recording)
     agents = list(recording["agents"])
     n_mask = features["action.mask"]["shape"][0]
-    fps = max(round(float(recording.get("control_rate_hz", 1))), 1)
     description = recording.get("scenario_description") or recording.get("scenario", "tactical")
-    out = Path(out)
-    episodes = frames = skipped = 0
     topics = (TOPIC_EPISODE, TOPIC_TACTICAL_OBSERVATION, TOPIC_ACTION, TOPIC_TACTICAL_REWARD)
-    with staged_output(out, overwrite) as staging, _lerobot_writing(), Progress(disable=not progress) as bar:
-        task = bar.add_task("converting episodes", total=None)
-        dataset = LeRobotDataset.create(repo_id=repo_id or f"mghdata/{out.name}", fps=fps, features=features,
-                                        root=staging, robot_type=recording.get("vehicle", "tactical-sim"),
-                                        use_videos=False)
+
+    def frame(ep: object, a: int, k: int, n: int, terminated: bool, text: str) -> dict:
+        agent, last = agents[a], k == n
+        mask = np.asarray(ep.masks[agent][k], dtype=bool)
+        if mask.shape != (n_mask,):
+            raise BadInputError(f"episode {ep.index}, {agent}, step {k}: a mask of {mask.size} entries, "
+                                f"the recording says {n_mask}", reader.path)
+        act = None if last else ep.actions[agent][k]
+        return {
+            "observation.state": np.asarray(ep.observations[agent][k], np.float32),
+            "action": np.zeros(3, np.float32) if last else np.asarray(act["manoeuvre"], np.float32),
+            "action.tactical": np.zeros(3, np.int64) if last else np.asarray(act["tactical"], np.int64),
+            "action.mask": mask,
+            "next.reward": np.array([0.0 if last else ep.rewards[agent][k]["reward"]], np.float32),
+            "next.done": np.array([terminated and k >= n - 1]),
+            "agent_index": np.array([a], np.int64),
+            "log_episode": np.array([ep.index], np.int64),
+            "task": text,
+        }
+
+    def episodes() -> Iterator[list[dict] | None]:
         for ep in iter_tactical_episodes(reader, topics):
             terminated = ep.outcome in TERMINAL_OUTCOMES
             for a, agent in enumerate(agents):
-                obs, masks = ep.observations.get(agent, []), ep.masks.get(agent, [])
-                acts, rewards = ep.actions.get(agent, []), ep.rewards.get(agent, [])
-                n = min(len(acts), len(rewards), len(obs) - 1, len(masks) - 1)
-                if n < 1:
-                    skipped += 1
-                    continue
+                n = min(len(ep.actions.get(agent, [])), len(ep.rewards.get(agent, [])),
+                        len(ep.observations.get(agent, [])) - 1, len(ep.masks.get(agent, [])) - 1)
                 text = f"{recording.get('scenario')}: fly {agent} ({description})"
-                for k in range(n + 1):
-                    last = k == n
-                    mask = np.asarray(masks[k], dtype=bool)
-                    if mask.shape != (n_mask,):
-                        raise BadInputError(f"episode {ep.index}, {agent}, step {k}: a mask of {mask.size} entries, "
-                                            f"the recording says {n_mask}", reader.path)
-                    dataset.add_frame({
-                        "observation.state": np.asarray(obs[k], np.float32),
-                        "action": np.zeros(3, np.float32) if last else np.asarray(acts[k]["manoeuvre"], np.float32),
-                        "action.tactical": np.zeros(3, np.int64) if last
-                        else np.asarray(acts[k]["tactical"], np.int64),
-                        "action.mask": mask,
-                        "next.reward": np.array([0.0 if last else rewards[k]["reward"]], np.float32),
-                        "next.done": np.array([terminated and k >= n - 1]),
-                        "agent_index": np.array([a], np.int64),
-                        "log_episode": np.array([ep.index], np.int64),
-                        "task": text,
-                    })
-                dataset.save_episode()
-                episodes += 1
-                frames += n + 1
-            bar.advance(task)
-        if episodes == 0:
-            raise BadInputError("has no complete episode to convert", reader.path)
-        dataset.finalize()
-    return ConversionSummary(out, episodes, frames, skipped)
+                yield [frame(ep, a, k, n, terminated, text) for k in range(n + 1)] if n >= 1 else None
+
+    out = Path(out)
+    return _write_dataset(out, overwrite, progress, reader.path, episodes(), repo_id=repo_id or f"mghdata/{out.name}",
+                          fps=max(round(float(recording.get("control_rate_hz", 1))), 1), features=features,
+                          robot_type=recording.get("vehicle", "tactical-sim"))
 
 
 def _is_quad_dataset(folder: LeRobotFolder) -> bool:
