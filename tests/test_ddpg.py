@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import io
+
 import numpy as np
+import torch
 
 from train.ddpg import DDPG, DDPGConfig, EpisodeBuffer
 from train.her import HerConfig
@@ -108,3 +111,33 @@ def test_actor_average_is_the_running_mean_then_an_exponential_average_of_the_ac
     for e, a, p in zip(expected, agent.actor_average.parameters(), agent.actor.parameters()):
         assert np.allclose(e.numpy(), a.detach().numpy(), atol=1e-6)
         assert not np.allclose(a.detach().numpy(), p.detach().numpy())  # it lags the actor
+
+
+def _round_trip(state: dict) -> dict:
+    """Through torch.save and a ``weights_only`` load, as a trainer checkpoint goes."""
+    file = io.BytesIO()
+    torch.save(state, file)
+    file.seek(0)
+    return torch.load(file, weights_only=True)
+
+
+def test_agent_and_buffer_resume_exactly_from_their_state_dicts() -> None:
+    rng = np.random.default_rng(0)
+    buffer = EpisodeBuffer()
+    for _ in range(4):
+        buffer.add_episode(*fly(rng, lambda s, g: rng.uniform(-1, 1, 2)))
+    cfg = DDPGConfig(hidden=(16,), policy_average=0.1)
+    agent = DDPG(2, 2, 2, cfg, seed=0)
+    her = HerConfig("future", k=4)
+    for _ in range(3):
+        agent.update(buffer.sample(32, rng, her, reward))
+    copy, copied = DDPG(2, 2, 2, cfg, seed=1), EpisodeBuffer()
+    copy.load_state_dict(_round_trip(agent.state_dict()))
+    copied.load_state_dict(_round_trip(buffer.state_dict()))
+    assert (len(copied), copied.episodes, copied.relabelled) == (len(buffer), buffer.episodes, buffer.relabelled)
+    losses = [a.update(b.sample(32, np.random.default_rng(7), her, reward)) for a, b in ((agent, buffer),
+                                                                                         (copy, copied))]
+    assert losses[0] == losses[1]
+    for net in ("actor", "critic", "actor_target", "critic_target", "actor_average"):
+        for p, q in zip(getattr(agent, net).parameters(), getattr(copy, net).parameters()):
+            assert torch.equal(p, q), net

@@ -4,6 +4,7 @@ round-trip, fly as pilots and evaluate from the CLI. Tiny settings on the sessio
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -179,6 +180,42 @@ def test_ctrl_c_keeps_the_policy_and_the_summary(quad_dataset: Path, tmp_path: P
     s = summary(out)
     assert s["interrupted"] and 0 < s["real_samples"] < 100_000
     GoalPolicy.load(out)  # the kept policy is there and loads
+
+
+def _rows(run: Path, stream: str) -> list[dict]:
+    return [{k: v for k, v in json.loads(line).items() if k != "time_s"}
+            for line in (run / f"{stream}.jsonl").read_text().splitlines()]
+
+
+def test_a_stopped_run_resumes_to_the_figures_of_a_straight_run(runs: dict[str, Path], quad_dataset: Path,
+                                                              gan_run: Path, tmp_path: Path) -> None:
+    cfg = tiny(quad_dataset, tmp_path / "resumed", "mgh", gan_run)
+    stopped = train(replace(cfg, real_samples=30), progress=False)
+    assert summary(stopped)["real_samples"] == 30
+    with (stopped / "metrics.jsonl").open("a") as f:  # as if it had flown on past its checkpoint, then crashed
+        f.write(json.dumps({"episode": 9, "real_samples": 99}) + '\n{"episode": 1')
+    run = train(cfg, resume=True, progress=False)
+    straight = runs["mgh"]
+    assert _rows(run, "evals") == _rows(straight, "evals") and len(_rows(run, "evals")) == 3
+    assert _rows(run, "metrics") == _rows(straight, "metrics")
+    ignore = ("wall_time_s", "updates_per_s")
+    assert ({k: v for k, v in summary(run).items() if k not in ignore}
+            == {k: v for k, v in summary(straight).items() if k not in ignore})
+    kept = run / "checkpoints" / "policy.safetensors"
+    assert kept.read_bytes() == (straight / "checkpoints" / "policy.safetensors").read_bytes()
+    GoalPolicy.load(run)
+    config = yaml.safe_load((run / "config.yaml").read_text())
+    assert config["real_samples"] == 60 and "dataset_hash" in config["provenance"]
+    with pytest.raises(BadInputError, match=r"other settings \(horizon\)"):
+        train(replace(cfg, horizon=1), resume=True, progress=False)
+    with pytest.raises(BadInputError, match="no checkpoint to resume from"):
+        train(tiny(quad_dataset, tmp_path / "never-run", "ddpg"), resume=True, progress=False)
+
+
+def test_the_networks_run_on_the_cpu(quad_dataset: Path, tmp_path: Path) -> None:
+    assert tiny(quad_dataset, tmp_path / "x", "ddpg").device == "cpu"
+    with pytest.raises(BadArgumentError, match="--device cuda"):
+        tiny(quad_dataset, tmp_path / "x", "ddpg", device="cuda")
 
 
 def test_study_runs_every_variant_reports_figures_and_resumes(quad_dataset: Path, gan_run: Path,

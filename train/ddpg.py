@@ -1,4 +1,4 @@
-"""DDPG with an episode replay buffer and optional HER: the learning core of the MGH stage (issue 5).
+"""DDPG with an episode replay buffer and optional HER: the learning core of the MGH stage.
 
 Goal-conditioned actor ``pi(s, g) -> a in [-1, 1]^n`` and critic ``Q(s, g, a)``,
 target networks with soft updates (``tau``), Gaussian exploration noise and the
@@ -121,6 +121,28 @@ class DDPG:
                     ap.lerp_(p, rate)
         return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item()}
 
+    def state_dict(self) -> dict:
+        """Networks, targets, optimisers and the averaged actor, as tensors and plain values (``--resume``)."""
+        nets = {name: getattr(self, name).state_dict() for name in _NETS}
+        state = {**nets, "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
+                 "averaged": self._averaged}
+        if self.actor_average is not self.actor:
+            state["actor_average"] = self.actor_average.state_dict()
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        """What :meth:`state_dict` returned, into an agent of the same shape and settings."""
+        for name in _NETS:
+            getattr(self, name).load_state_dict(state[name])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self._averaged = int(state["averaged"])
+        if self.actor_average is not self.actor:
+            self.actor_average.load_state_dict(state["actor_average"])
+
+
+_NETS = ("actor", "critic", "actor_target", "critic_target")
+
 
 class EpisodeBuffer:
     """Transitions stored episode by episode, sampled with or without HER relabelling.
@@ -165,6 +187,18 @@ class EpisodeBuffer:
 
     def __len__(self) -> int:
         return sum(len(a) for a in self._parts["action"])
+
+    def state_dict(self) -> dict:
+        """The stored transitions (one tensor per field) and counters, for ``--resume``."""
+        return {"arrays": {k: torch.from_numpy(np.concatenate(v)) for k, v in self._parts.items() if v},
+                "episodes": self.episodes, "generated": self.generated, "relabelled": self.relabelled}
+
+    def load_state_dict(self, state: dict) -> None:
+        """What :meth:`state_dict` returned: sampling goes on exactly as from the saved buffer."""
+        self._parts = {k: [state["arrays"][k].numpy()] if k in state["arrays"] else [] for k in self._parts}
+        self.episodes, self.generated = int(state["episodes"]), int(state["generated"])
+        self.relabelled = int(state["relabelled"])
+        self._arrays = None
 
     def sample(self, batch_size: int, rng: np.random.Generator, her: HerConfig | None,
                compute_reward: Callable[[np.ndarray, np.ndarray, dict], np.ndarray]) -> dict[str, np.ndarray]:
