@@ -162,6 +162,69 @@ def test_checkpoint_round_trip_and_damage(tmp_path):
         DiscretePolicy.load(tmp_path)
 
 
+def _rows(run: Path) -> list[dict]:
+    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+
+
+@pytest.mark.parametrize("algo", ["a2c", "a3c", "adqn"])
+def test_resumes_after_its_first_checkpoint(algo, tmp_path, monkeypatch):
+    """Stopped with episodes past its first checkpoint logged, a resumed run ends as a whole one would."""
+    from train.discrete import EpisodeLog
+    from train.run import saved_config
+
+    cfg = cartpole(algo, tmp_path / algo, episodes=40, checkpoints=4, hidden=(16,))
+    save = EpisodeLog.save
+
+    def stop_at_second_checkpoint(log, *args):
+        if log.episodes > log.milestones[0]:
+            raise KeyboardInterrupt  # episodes 11-20 are logged, their checkpoint is not written
+        return save(log, *args)
+
+    monkeypatch.setattr(EpisodeLog, "save", stop_at_second_checkpoint)
+    with pytest.raises(KeyboardInterrupt):
+        MODULES[algo].train(cfg, progress=False)
+    assert len(_rows(Path(cfg.output))) == 20
+    monkeypatch.setattr(EpisodeLog, "save", save)
+    run = MODULES[algo].train(saved_config(RLConfig, cfg.output), resume=True, progress=False)
+    assert [row["episode"] for row in _rows(run)] == list(range(1, 41))
+    assert [c.name for c in sorted((run / "checkpoints").glob("*.safetensors"))] == [
+        f"episode-{n:06d}.safetensors" for n in (10, 20, 30, 40)]
+    assert DiscretePolicy.load(run).meta["episode"] == 40
+    assert json.loads((run / "summary.json").read_text())["episodes"] == 40
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    board = EventAccumulator(str(run / "tensorboard"))
+    board.Reload()
+    assert [e.step for e in board.Scalars("charts/episode_return")] == list(range(1, 41))  # none twice
+    loss = {"a2c": "losses/policy_loss", "a3c": "losses/value_loss", "adqn": "losses/q_loss"}[algo]
+    assert {"charts/moving_average", loss} <= set(board.Tags()["scalars"])
+
+
+def test_resume_and_device_refusals(tmp_path):
+    from mghdata.errors import BadArgumentError, BadInputError
+
+    with pytest.raises(BadInputError, match="no checkpoint to resume"):
+        a2c.train(cartpole("a2c", tmp_path / "none"), resume=True, progress=False)
+    run = a2c.train(cartpole("a2c", tmp_path / "a2c", episodes=10, checkpoints=1, hidden=(8,)), progress=False)
+    with pytest.raises(BadInputError, match="cannot be resumed as adqn"):
+        adqn.train(cartpole("adqn", run, hidden=(8,)), resume=True, progress=False)
+    with pytest.raises(BadInputError, match="cannot be resumed"):
+        a2c.train(cartpole("a2c", run, hidden=(32,)), resume=True, progress=False)
+    assert (run / "summary.json").exists()  # a refused resume leaves the run as it was
+    import yaml
+
+    from train.run import saved_config
+
+    a2c.train(saved_config(RLConfig, run, episodes=20), resume=True, progress=False)  # a raised budget
+    saved = yaml.safe_load((run / "config.yaml").read_text())
+    assert saved["episodes"] == 20 and "git_revision" in saved["provenance"] and len(_rows(run)) == 20
+    assert RLConfig(algo="a2c", output="x", device="auto").device == "cpu"
+    with pytest.raises(BadArgumentError, match="asynchronous"):
+        RLConfig(algo="adqn", output="x", device="cuda")
+    with pytest.raises(BadArgumentError, match="--device"):
+        RLConfig(algo="a2c", output="x", device="tpu")
+
+
 def test_train_refuses_continuous_actions(tmp_path):
     from mghdata.errors import BadArgumentError
 

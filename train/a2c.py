@@ -8,7 +8,8 @@ bonus, critic loss ``(R - V(s))^2``, gradients clipped to ``max_grad_norm``.
 A time-limit truncation bootstraps from the value of the last observation
 (the episode did not end, the clock did); a true termination does not.
 Deterministic for a seed on one machine: environment seeds, weights and
-action sampling all come from it.
+action sampling all come from it. ``resume`` continues from the last
+checkpoint with fresh episodes (an environment's state is not saved).
 """
 
 from __future__ import annotations
@@ -19,8 +20,8 @@ import numpy as np
 import torch
 
 from train.discrete import (
+    EpisodeLog,
     RLConfig,
-    RunFolder,
     build_model,
     count_parameters,
     env_dims,
@@ -62,19 +63,28 @@ def actor_critic_loss(model: torch.nn.Module, obs: torch.Tensor, actions: torch.
     return loss, {"policy_loss": policy_loss.item(), "value_loss": value_loss.item(), "entropy": entropy.item()}
 
 
-def train(cfg: RLConfig, overwrite: bool = False, progress: bool = True) -> Path:
-    """Train A2C; returns the run folder."""
+def train(cfg: RLConfig, overwrite: bool = False, resume: bool = False, progress: bool = True) -> Path:
+    """Train A2C (``resume``: continue the run folder ``cfg.output`` to ``cfg.episodes``); returns the run folder."""
     torch.manual_seed(cfg.seed)
-    run = RunFolder(cfg, overwrite)
+    device = torch.device(cfg.device)
     envs = [make_env(cfg) for _ in range(cfg.workers)]
     n_obs, n_actions = env_dims(envs[0])
-    model = build_model(cfg, n_obs, n_actions)
-    optimiser = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    rng = np.random.default_rng(cfg.seed)
-    obs = np.stack([env.reset(seed=cfg.seed * 1000 + i)[0] for i, env in enumerate(envs)])
-    episode_return = np.zeros(cfg.workers)
-    shape = (cfg.update_every, cfg.workers)
-    with episode_progress(cfg.episodes, "a2c", progress) as advance:
+    with EpisodeLog(cfg, overwrite, resume) as run, episode_progress(cfg.episodes, "a2c", progress) as advance:
+        model = build_model(cfg, n_obs, n_actions).to(device)
+        optimiser = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+        rng = np.random.default_rng(cfg.seed)
+        seeds = [cfg.seed * 1000 + i for i in range(cfg.workers)]
+        if resume:
+            run.resume(model=model, optimiser=optimiser, rng=rng)
+            seeds = rng.integers(2**31, size=cfg.workers).tolist()  # fresh episodes, not the first ones again
+            advance(run.episodes)
+        obs = np.stack([env.reset(seed=seeds[i])[0] for i, env in enumerate(envs)])
+        episode_return = np.zeros(cfg.workers)
+        shape = (cfg.update_every, cfg.workers)
+
+        def tensor(array: np.ndarray) -> torch.Tensor:
+            return torch.from_numpy(np.asarray(array, dtype=np.float32)).to(device)
+
         while run.episodes < cfg.episodes:
             batch_obs = np.empty((*shape, *obs.shape[1:]), dtype=np.float32)
             actions = np.empty(shape, dtype=np.int64)
@@ -84,7 +94,7 @@ def train(cfg: RLConfig, overwrite: bool = False, progress: bool = True) -> Path
             finished: list[tuple[float, dict]] = []
             for t in range(cfg.update_every):
                 with torch.no_grad():
-                    act = sample_actions(model.actor(torch.from_numpy(obs.astype(np.float32))), rng)
+                    act = sample_actions(model.actor(tensor(obs)), rng)
                 batch_obs[t], actions[t] = obs, act
                 for i, env in enumerate(envs):
                     next_obs, reward, term, trunc, info = env.step(int(act[i]))
@@ -93,20 +103,18 @@ def train(cfg: RLConfig, overwrite: bool = False, progress: bool = True) -> Path
                     if term or trunc:
                         if trunc and not term:
                             with torch.no_grad():
-                                bootstrap[t, i] = float(model.critic(torch.from_numpy(
-                                    np.asarray(next_obs, dtype=np.float32)[None]))[0, 0])
+                                bootstrap[t, i] = float(model.critic(tensor(next_obs)[None])[0, 0])
                         finished.append((float(episode_return[i]), info))
                         episode_return[i] = 0.0
                         next_obs, _ = env.reset()
                     obs[i] = next_obs
             with torch.no_grad():
-                last = model.critic(torch.from_numpy(obs.astype(np.float32))).squeeze(-1).numpy()
+                last = model.critic(tensor(obs)).squeeze(-1).cpu().numpy()
             bootstrap[-1] = np.where(np.isnan(bootstrap[-1]), last, bootstrap[-1])
             returns = nstep_returns(rewards, terminated, bootstrap, cfg.gamma)
             loss, stats = actor_critic_loss(
-                model, torch.from_numpy(batch_obs.reshape(-1, *obs.shape[1:])),
-                torch.from_numpy(actions.reshape(-1)), torch.from_numpy(returns.reshape(-1).astype(np.float32)),
-                cfg.entropy_coef)
+                model, tensor(batch_obs.reshape(-1, *obs.shape[1:])),
+                torch.from_numpy(actions.reshape(-1)).to(device), tensor(returns.reshape(-1)), cfg.entropy_coef)
             optimiser.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm)
@@ -115,9 +123,9 @@ def train(cfg: RLConfig, overwrite: bool = False, progress: bool = True) -> Path
             for ret, info in finished:
                 if run.episodes >= cfg.episodes:
                     break
-                if run.log_episode(ret, **episode_extras(info), **stats):
-                    run.save_checkpoint(model, n_obs, n_actions)
+                if run.log_episode(ret, {**episode_extras(info), **stats}, losses=stats):
+                    run.save(model, n_obs, n_actions, {"model": model.state_dict(), "optimiser": optimiser.state_dict(),
+                                                       "rng": rng.bit_generator.state})
                 advance()
-    params = count_parameters(model)
-    run.finish(model_parameters=params, training_parameters=params)
-    return run.path
+        params = count_parameters(model)
+        return run.finish(model_parameters=params, training_parameters=params)

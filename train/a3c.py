@@ -5,6 +5,7 @@ steps or to the end of its episode, computes the n-step-return actor-critic
 gradients on its local copy (the same loss as A2C) and pushes them to the
 shared model, which applies them at once and sends back its weights. Workers
 run concurrently (threads or Ray actors, see :mod:`train.async_workers`).
+``resume`` continues from the last checkpoint's shared model and optimiser.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from train.discrete import RLConfig, sample_actions
 
 
 class A3CWorker(Worker):
-    def rollout(self, reply: Reply) -> tuple[list[np.ndarray], int, list[tuple[float, dict]]]:
+    def rollout(self, reply: Reply) -> tuple[list[np.ndarray], int, list[tuple[float, dict]], dict[str, float]]:
         obs, actions, rewards = [], [], []
         finished, bootstrap, terminated = [], 0.0, False
         for _ in range(self.cfg.update_every):
@@ -44,15 +45,15 @@ class A3CWorker(Worker):
         term = np.zeros((steps, 1), dtype=bool)
         term[-1] = terminated
         returns = nstep_returns(np.array(rewards)[:, None], term, boot, self.cfg.gamma)[:, 0]
-        loss, _ = actor_critic_loss(self.local, torch.stack(obs), torch.tensor(actions),
-                                    torch.from_numpy(returns.astype(np.float32)), self.cfg.entropy_coef)
-        return self.gradients(loss), steps, finished
+        loss, stats = actor_critic_loss(self.local, torch.stack(obs), torch.tensor(actions),
+                                        torch.from_numpy(returns.astype(np.float32)), self.cfg.entropy_coef)
+        return self.gradients(loss), steps, finished, stats
 
     def _value(self, obs: np.ndarray) -> float:
         with torch.no_grad():
             return float(self.local.critic(torch.as_tensor(np.asarray(obs, dtype=np.float32))[None])[0, 0])
 
 
-def train(cfg: RLConfig, overwrite: bool = False, progress: bool = True) -> Path:
-    """Train A3C; returns the run folder."""
-    return run_async(cfg, A3CWorker, use_target=False, overwrite=overwrite, progress=progress)
+def train(cfg: RLConfig, overwrite: bool = False, resume: bool = False, progress: bool = True) -> Path:
+    """Train A3C (``resume``: continue the run folder ``cfg.output`` to ``cfg.episodes``); returns the run folder."""
+    return run_async(cfg, A3CWorker, use_target=False, overwrite=overwrite, progress=progress, resume=resume)

@@ -8,6 +8,8 @@ copies the main network into the target every ``target_update`` global steps.
 Epsilon anneals from 1 to a per-worker final value (0.1, 0.01 or 0.5 by worker
 index, as Mnih et al. 2016) over the first ``epsilon_decay`` of the episodes.
 A time-limit truncation still bootstraps; only a termination does not.
+``resume`` continues from the last checkpoint's main and target networks,
+optimiser and step counter; epsilon follows the restored episode count.
 """
 
 from __future__ import annotations
@@ -32,8 +34,8 @@ def double_q_targets(rewards: torch.Tensor, next_obs: torch.Tensor, terminated: 
 
 
 class ADQNWorker(Worker):
-    def __init__(self, cfg: RLConfig, index: int) -> None:
-        super().__init__(cfg, index)
+    def __init__(self, cfg: RLConfig, index: int, resumed_at: int = 0) -> None:
+        super().__init__(cfg, index, resumed_at)
         self.target = build_model(cfg, self.n_obs, self.n_actions)
         self.epsilon_final = cfg.epsilon_finals[index % len(cfg.epsilon_finals)]
         self.global_episodes = 0
@@ -50,7 +52,7 @@ class ADQNWorker(Worker):
         fraction = min(1.0, self.global_episodes / span)
         return 1.0 + fraction * (self.epsilon_final - 1.0)
 
-    def rollout(self, reply: Reply) -> tuple[list[np.ndarray], int, list[tuple[float, dict]]]:
+    def rollout(self, reply: Reply) -> tuple[list[np.ndarray], int, list[tuple[float, dict]], dict[str, float]]:
         obs, actions, rewards, next_obs, terminated, finished = [], [], [], [], [], []
         epsilon = self.epsilon()
         for _ in range(self.cfg.update_every):
@@ -73,9 +75,9 @@ class ADQNWorker(Worker):
                              torch.tensor(terminated), self.local, self.target, self.cfg.gamma)
         q = self.local(obs_t).gather(1, torch.tensor(actions)[:, None]).squeeze(1)
         loss = F.smooth_l1_loss(q, y) if self.cfg.q_loss == "huber" else F.mse_loss(q, y)
-        return self.gradients(loss), len(rewards), finished
+        return self.gradients(loss), len(rewards), finished, {"q_loss": loss.item()}
 
 
-def train(cfg: RLConfig, overwrite: bool = False, progress: bool = True) -> Path:
-    """Train ADQN; returns the run folder."""
-    return run_async(cfg, ADQNWorker, use_target=True, overwrite=overwrite, progress=progress)
+def train(cfg: RLConfig, overwrite: bool = False, resume: bool = False, progress: bool = True) -> Path:
+    """Train ADQN (``resume``: continue the run folder ``cfg.output`` to ``cfg.episodes``); returns the run folder."""
+    return run_async(cfg, ADQNWorker, use_target=True, overwrite=overwrite, progress=progress, resume=resume)

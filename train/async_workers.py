@@ -12,6 +12,10 @@ process calling the server directly (torch releases the GIL in its kernels);
 ``ray`` runs server and workers as Ray actors — the server pinned to this
 machine, so the run folder is written here — locally or on a cluster
 (``--ray-address``).
+
+Each checkpoint also saves the server's trainer state (models, optimiser,
+counters); ``resume`` reloads it and starts fresh workers, with fresh
+environments, from the loaded shared model.
 """
 
 from __future__ import annotations
@@ -26,9 +30,10 @@ import numpy as np
 import torch
 
 from mghdata.errors import MghdataError
+from train.checkpoint import TRAINER_FILE, load_trainer
 from train.discrete import (
+    EpisodeLog,
     RLConfig,
-    RunFolder,
     build_model,
     count_parameters,
     env_dims,
@@ -60,9 +65,11 @@ def load_arrays(model: torch.nn.Module, arrays: dict[str, np.ndarray]) -> None:
 
 
 class ParameterServer:
-    """The global model; applies workers' gradients one push at a time."""
+    """The global model; applies workers' gradients one push at a time (``resume``: from the run's last
+    checkpoint)."""
 
-    def __init__(self, cfg: RLConfig, n_obs: int, n_actions: int, overwrite: bool, use_target: bool) -> None:
+    def __init__(self, cfg: RLConfig, n_obs: int, n_actions: int, overwrite: bool, use_target: bool,
+                 resume: bool = False) -> None:
         torch.manual_seed(cfg.seed)
         torch.set_num_threads(1)
         self.cfg, self.n_obs, self.n_actions = cfg, n_obs, n_actions
@@ -72,13 +79,38 @@ class ParameterServer:
             self.target.load_state_dict(self.model.state_dict())
         self.target_version = 0
         self.optimiser = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
-        self.run = RunFolder(cfg, overwrite)
+        self.run = EpisodeLog(cfg, overwrite, resume)
         self.steps = 0
         self.updates = 0
         self.update_log: list[tuple[int, int]] = []
         """(worker, global update index) of every push: shows the workers interleave."""
+        self._losses: list[dict[str, float]] = []
+        """The losses of the pushes since the last finished episode (charted as their mean)."""
         self._lock = threading.Lock()
         self._aborted = False
+        if resume:
+            try:
+                self._resume()
+            except BaseException:
+                self.close()
+                raise
+
+    def _resume(self) -> None:
+        state = self.run.resume(model=self.model, optimiser=self.optimiser,
+                                **({"target": self.target} if self.target is not None else {}))
+        try:
+            self.steps, self.updates = int(state["steps"]), int(state["updates"])
+            self.target_version = int(state["target_version"])
+            self.update_log = [(int(w), int(i)) for w, i in state["update_log"]]
+        except (KeyError, TypeError, ValueError):
+            raise self.run.unfit("counters") from None
+
+    def trainer_state(self) -> dict:
+        """What :meth:`_resume` reloads: the models, the optimiser and the server's counters."""
+        return {"model": self.model.state_dict(), "optimiser": self.optimiser.state_dict(),
+                **({"target": self.target.state_dict()} if self.target is not None else {}),
+                "steps": self.steps, "updates": self.updates, "target_version": self.target_version,
+                "update_log": [list(entry) for entry in self.update_log]}
 
     def abort(self) -> None:
         """Tell every worker to stop at its next push (one of them failed)."""
@@ -89,8 +121,8 @@ class ParameterServer:
             return self._reply(target_known=-1)
 
     def push(self, worker: int, grads: list[np.ndarray], steps: int, episodes: list[tuple[float, dict]],
-             target_known: int) -> Reply:
-        """Apply one worker's gradients; count its steps and finished episodes."""
+             losses: dict[str, float], target_known: int) -> Reply:
+        """Apply one worker's gradients; count its steps and finished episodes, chart its losses."""
         with self._lock:
             if self.run.episodes < self.cfg.episodes and not self._aborted:
                 for p, g in zip(self.model.parameters(), grads):
@@ -105,11 +137,16 @@ class ParameterServer:
                 if self.target is not None and self.steps // period > previous // period:
                     self.target.load_state_dict(self.model.state_dict())
                     self.target_version += 1
+                self._losses.append(losses)
+                mean_losses = {}
+                if episodes:
+                    mean_losses = {k: float(np.mean([d[k] for d in self._losses])) for k in losses}
+                    self._losses.clear()
                 for episode_return, extras in episodes:
                     if self.run.episodes >= self.cfg.episodes:
                         break
-                    if self.run.log_episode(episode_return, worker=worker, **extras):
-                        self.run.save_checkpoint(self.model, self.n_obs, self.n_actions)
+                    if self.run.log_episode(episode_return, {"worker": worker, **extras}, mean_losses):
+                        self.run.save(self.model, self.n_obs, self.n_actions, self.trainer_state())
             return self._reply(target_known)
 
     def _reply(self, target_known: int) -> Reply:
@@ -119,6 +156,10 @@ class ParameterServer:
 
     def progress(self) -> int:
         return self.run.episodes
+
+    def close(self) -> None:
+        """Close the run folder's files without finishing it (training failed or was stopped)."""
+        self.run.run.close()
 
     def finish(self, wall_time_s: float) -> str:
         """Close the run; ``wall_time_s`` is the driver's, start-up of the workers included."""
@@ -135,17 +176,22 @@ class ParameterServer:
 
 
 class Worker:
-    """Base of the A3C and ADQN workers: an env, a local model, and a loop of rollout-push."""
+    """Base of the A3C and ADQN workers: an env, a local model, and a loop of rollout-push.
 
-    def __init__(self, cfg: RLConfig, index: int) -> None:
+    ``resumed_at`` (the episodes the resumed run had done) gives the worker its own fresh random stream and
+    environment seed, so a resumed run does not replay its first episodes.
+    """
+
+    def __init__(self, cfg: RLConfig, index: int, resumed_at: int = 0) -> None:
         torch.set_num_threads(1)
         torch.manual_seed(cfg.seed * 1000 + index + 1)
         self.cfg, self.index = cfg, index
         self.env = make_env(cfg)
         self.n_obs, self.n_actions = env_dims(self.env)
         self.local = build_model(cfg, self.n_obs, self.n_actions)
-        self.rng = np.random.default_rng([cfg.seed, index])
-        self.obs, _ = self.env.reset(seed=cfg.seed * 1000 + index)
+        self.rng = np.random.default_rng([cfg.seed, index, resumed_at] if resumed_at else [cfg.seed, index])
+        env_seed = int(self.rng.integers(2**31)) if resumed_at else cfg.seed * 1000 + index
+        self.obs, _ = self.env.reset(seed=env_seed)
         self.episode_return = 0.0
         self.target_version = -1
 
@@ -155,8 +201,8 @@ class Worker:
         self.receive(reply)
         pushes = 0
         while not reply.stop:
-            grads, steps, episodes = self.rollout(reply)
-            reply = _call(server, "push", self.index, grads, steps, episodes, self.target_version)
+            grads, steps, episodes, losses = self.rollout(reply)
+            reply = _call(server, "push", self.index, grads, steps, episodes, losses, self.target_version)
             self.receive(reply)
             pushes += 1
         return pushes
@@ -164,7 +210,8 @@ class Worker:
     def receive(self, reply: Reply) -> None:
         load_arrays(self.local, reply.weights)
 
-    def rollout(self, reply: Reply) -> tuple[list[np.ndarray], int, list[tuple[float, dict]]]:
+    def rollout(self, reply: Reply) -> tuple[list[np.ndarray], int, list[tuple[float, dict]], dict[str, float]]:
+        """Act on the local model; returns the gradients, the steps taken, the episodes finished and the losses."""
         raise NotImplementedError
 
     def step_env(self, action: int) -> tuple[np.ndarray, float, bool, bool, tuple[float, dict] | None]:
@@ -195,20 +242,21 @@ def _call(server: object, method: str, *args: object) -> Reply:
     return ray.get(getattr(server, method).remote(*args))
 
 
-def run_async(cfg: RLConfig, worker_cls: Callable[[RLConfig, int], Worker], use_target: bool, overwrite: bool,
-              progress: bool) -> Path:
+def run_async(cfg: RLConfig, worker_cls: Callable[[RLConfig, int, int], Worker], use_target: bool, overwrite: bool,
+              progress: bool, resume: bool = False) -> Path:
     """Start the server and ``cfg.workers`` workers on the chosen backend; wait; return the run folder."""
     probe = make_env(cfg)
     n_obs, n_actions = env_dims(probe)
     probe.close()
     started = time.time()
     if cfg.backend == "threads":
-        server = ParameterServer(cfg, n_obs, n_actions, overwrite, use_target)
+        server = ParameterServer(cfg, n_obs, n_actions, overwrite, use_target, resume)
+        resumed_at = server.progress()
         errors: list[BaseException] = []
 
         def work(index: int) -> None:
             try:
-                worker_cls(cfg, index).run(server)
+                worker_cls(cfg, index, resumed_at).run(server)
             except BaseException as exc:  # surfaced in the main thread below
                 errors.append(exc)
                 server.abort()
@@ -216,18 +264,21 @@ def run_async(cfg: RLConfig, worker_cls: Callable[[RLConfig, int], Worker], use_
         threads = [threading.Thread(target=work, args=(i,), daemon=True) for i in range(cfg.workers)]
         for t in threads:
             t.start()
-        _wait(lambda: server.progress(), lambda: any(t.is_alive() for t in threads), cfg, progress)
+        _wait(lambda: server.progress(), lambda: any(t.is_alive() for t in threads), cfg, progress, resumed_at)
         for t in threads:
             t.join()
         if errors:
+            server.close()
             raise errors[0]
         return Path(server.finish(time.time() - started))
-    return _run_on_ray(cfg, worker_cls, n_obs, n_actions, use_target, overwrite, progress, started)
+    if resume:  # refused here in one line, not as a Ray actor's traceback
+        load_trainer(Path(cfg.output) / "checkpoints" / TRAINER_FILE)
+    return _run_on_ray(cfg, worker_cls, n_obs, n_actions, use_target, overwrite, progress, started, resume)
 
 
-def _wait(done: Callable[[], int], alive: Callable[[], bool], cfg: RLConfig, progress: bool) -> None:
+def _wait(done: Callable[[], int], alive: Callable[[], bool], cfg: RLConfig, progress: bool, shown: int) -> None:
     with episode_progress(cfg.episodes, cfg.algo, progress) as advance:
-        shown = 0
+        advance(shown)
         while alive():
             time.sleep(0.2)
             now = done()
@@ -235,8 +286,8 @@ def _wait(done: Callable[[], int], alive: Callable[[], bool], cfg: RLConfig, pro
             shown = now
 
 
-def _run_on_ray(cfg: RLConfig, worker_cls: Callable[[RLConfig, int], Worker], n_obs: int, n_actions: int,
-                use_target: bool, overwrite: bool, progress: bool, started: float) -> Path:
+def _run_on_ray(cfg: RLConfig, worker_cls: Callable[[RLConfig, int, int], Worker], n_obs: int, n_actions: int,
+                use_target: bool, overwrite: bool, progress: bool, started: float, resume: bool) -> Path:
     import ray
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
@@ -250,12 +301,13 @@ def _run_on_ray(cfg: RLConfig, worker_cls: Callable[[RLConfig, int], Worker], n_
     try:
         here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=False)
         server = ray.remote(ParameterServer).options(num_cpus=0, scheduling_strategy=here).remote(
-            cfg, n_obs, n_actions, overwrite, use_target)
+            cfg, n_obs, n_actions, overwrite, use_target, resume)
+        resumed_at = ray.get(server.progress.remote())
         remote_worker = ray.remote(worker_cls).options(num_cpus=0)
-        workers = [remote_worker.remote(cfg, i) for i in range(cfg.workers)]
+        workers = [remote_worker.remote(cfg, i, resumed_at) for i in range(cfg.workers)]
         pending = [w.run.remote(server) for w in workers]
         _wait(lambda: ray.get(server.progress.remote()),
-              lambda: bool(ray.wait(pending, num_returns=len(pending), timeout=0)[1]), cfg, progress)
+              lambda: bool(ray.wait(pending, num_returns=len(pending), timeout=0)[1]), cfg, progress, resumed_at)
         ray.get(pending)
         return Path(ray.get(server.finish.remote(time.time() - started)))
     finally:

@@ -1,4 +1,5 @@
-"""What the discrete-action learners (A2C, A3C, ADQN) share: config, envs, networks, checkpoints, policies.
+"""What the discrete-action learners (A2C, A3C, ADQN) share: config, envs, networks, run folders, checkpoints,
+policies.
 
 The defaults are the dissertation's Table 5.1 (``../shared/seeds/002_…`` §5.2):
 learning rate 1e-4, discount 0.9, 16 workers, gradient-norm clip 1.0, update
@@ -12,7 +13,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import gymnasium as gym
@@ -22,14 +23,17 @@ import yaml
 from torch import nn
 
 from mghdata.errors import BadArgumentError, BadInputError
-from mghdata.outputs import check_output, remove_path
+from train.checkpoint import load_sidecar, load_state, load_weights, save_weights
 from train.nets import mlp
-from train.provenance import git_revision
+from train.run import Run, config_dict, torch_device
 
 ALGOS = ("a2c", "a3c", "adqn")
 TEST_TRACE_SEED = 2020
 """The one user movement trace every coverage test flies (dissertation §5.5)."""
 FORMAT_VERSION = 1
+ASYNC_ALGOS = ("a3c", "adqn")
+WHAT = "RL policy"
+"""What the checkpoint errors call these files."""
 
 
 @dataclass
@@ -49,15 +53,19 @@ class RLConfig:
     episodes: int = 1000
     """Training episodes over all workers together (the unit of --steps for these stages)."""
     lr: float = 1e-4
+    """Adam's learning rate (Table 5.1)."""
     lr_schedule: str = "constant"
     """``constant``, or ``linear``: annealed to 0 over the episodes (Mnih et al. 2016; steadies the final policy)."""
     gamma: float = 0.9
+    """Discount factor (Table 5.1)."""
     workers: int = 16
     """Parallel environments (A2C) or asynchronous workers (A3C, ADQN)."""
     max_grad_norm: float = 1.0
+    """Gradients are clipped to this global norm before each update (Table 5.1)."""
     update_every: int = 50
     """Steps between gradient updates (A2C/A3C: the n of the n-step return; ADQN: T_update)."""
     hidden: tuple[int, ...] = (100, 100)
+    """Hidden widths of each MLP (actor, critic, Q; §5.2: 2x100)."""
     factored: bool = False
     """Coverage: predict per-UAV move logits / Q terms and sum them into the joint ones (5n outputs instead
     of 5**n; not in the dissertation, which uses one output per joint action)."""
@@ -74,10 +82,14 @@ class RLConfig:
     checkpoints: int = 10
     """Checkpoints saved evenly over training (dissertation §5.4: 10)."""
     seed: int = 0
+    """Seeds the weights, the environments and the action sampling."""
     backend: str = "threads"
     """A3C/ADQN workers: ``threads`` (one process, shared model) or ``ray`` (Ray actors)."""
     ray_address: str | None = None
     """Join this Ray cluster (implies the ray backend); None starts a local Ray when backend is ray."""
+    device: str = "cpu"
+    """``cpu`` or ``cuda`` (A2C only: the asynchronous workers share a CPU model); ``auto`` is the CPU, which
+    runs these small MLPs faster than a GPU's kernel launches."""
 
     def __post_init__(self) -> None:
         self.hidden = tuple(int(h) for h in self.hidden)
@@ -97,6 +109,12 @@ class RLConfig:
             raise BadArgumentError("--factored needs the coverage env (its actions are the UAVs' joint moves)")
         if not 0 < self.gamma <= 1 or self.lr <= 0:
             raise BadArgumentError("--gamma must be in (0, 1] and --lr positive")
+        if self.device == "auto":
+            self.device = "cpu"
+        if self.device == "cuda" and self.algo in ASYNC_ALGOS:
+            raise BadArgumentError(f"--device cuda: {self.algo}'s asynchronous workers share one CPU model; "
+                                   "use --device cpu (or a2c)")
+        self.device = torch_device(self.device).type
 
 
 def set_learning_rate(optimiser: torch.optim.Optimizer, cfg: RLConfig, episodes_done: int) -> None:
@@ -206,7 +224,7 @@ def build_model(cfg: RLConfig, n_obs: int, n_actions: int) -> nn.Module:
 
 def sample_actions(logits: torch.Tensor, rng: np.random.Generator) -> np.ndarray:
     """One action per row of ``logits``, drawn by inverse CDF from ``rng`` (cheaper than torch.multinomial)."""
-    probs = torch.softmax(logits.double(), -1).numpy()
+    probs = torch.softmax(logits.double(), -1).cpu().numpy()
     cdf = np.cumsum(probs, -1)
     u = rng.random((len(probs), 1)) * cdf[:, -1:]
     return np.minimum((cdf < u).sum(-1), probs.shape[-1] - 1)
@@ -218,60 +236,131 @@ def count_parameters(model: nn.Module) -> int:
 
 # --- run folders and checkpoints -------------------------------------------------------------------
 
-class RunFolder:
-    """``config.yaml``, ``metrics.jsonl`` (one row per episode), ``checkpoints/`` and ``summary.json``."""
+class EpisodeLog:
+    """A stage's :class:`train.run.Run` and its episodes: one ``metrics.jsonl`` row and TensorBoard point each,
+    the eq. 5.2 moving average, the checkpoint milestones and the trainer state that ``resume`` continues from."""
 
-    def __init__(self, cfg: RLConfig, overwrite: bool) -> None:
-        self.path = check_output(cfg.output, overwrite)
-        remove_path(self.path)
-        (self.path / "checkpoints").mkdir(parents=True)
+    def __init__(self, cfg: RLConfig, overwrite: bool = False, resume: bool = False) -> None:
         self.cfg = cfg
-        self.started = time.time()
-        (self.path / "config.yaml").write_text(yaml.safe_dump(
-            {**asdict(self.cfg), "hidden": list(cfg.hidden), "epsilon_finals": list(cfg.epsilon_finals),
-             "git_revision": git_revision()}, sort_keys=False))
-        self._metrics = (self.path / "metrics.jsonl").open("a")
+        self.run = Run(cfg, overwrite=overwrite, resume=resume)
+        self.path = self.run.path
         self.milestones = sorted({max(1, round(k * cfg.episodes / cfg.checkpoints))
                                   for k in range(1, cfg.checkpoints + 1)})
         self.episodes = 0
         self.moving_average: float | None = None
+        self.elapsed_before = 0.0
+        """Training time of the sessions before a resume (rows' ``time_s`` and the summary count it)."""
 
-    def log_episode(self, episode_return: float, **extra: float) -> bool:
-        """Record one finished episode; True when a checkpoint is due (a milestone was reached)."""
+    def elapsed(self) -> float:
+        return time.time() - self.run.started + self.elapsed_before
+
+    def log_episode(self, episode_return: float, row: dict, losses: dict | None = None) -> bool:
+        """Record one finished episode (``row``: the row's further fields; ``losses``: the update's, charted
+        under losses/); True when a checkpoint is due (a milestone was reached)."""
         self.episodes += 1
         # eq. 5.2: R <- 0.99 R + 0.01 episodic reward, started at the first episode's return
         r = self.moving_average
         self.moving_average = episode_return if r is None else 0.99 * r + 0.01 * episode_return
-        row = {"episode": self.episodes, "return": episode_return, "moving_average": self.moving_average,
-               "time_s": round(time.time() - self.started, 3), **extra}
-        self._metrics.write(json.dumps(row) + "\n")
-        self._metrics.flush()
+        self.run.log({"episode": self.episodes, "return": episode_return, "moving_average": self.moving_average,
+                      "time_s": round(self.elapsed(), 3), **row})
+        self.run.scalars(self.episodes, {
+            "charts/episode_return": episode_return, "charts/moving_average": self.moving_average,
+            "charts/last_mean_sinr_db": row.get("last_mean_sinr_db"),  # coverage only (None is not charted)
+            **{f"losses/{k}": v for k, v in (losses or {}).items()}})
         return self.episodes in self.milestones
 
-    def save_checkpoint(self, model: nn.Module, n_obs: int, n_actions: int) -> Path:
-        path = self.path / "checkpoints" / f"episode-{self.episodes:06d}.safetensors"
+    def save(self, model: nn.Module, n_obs: int, n_actions: int, trainer: dict) -> Path:
+        """This episode's checkpoint, then the trainer state (``trainer``: models, optimiser, counters) to resume
+        from it."""
+        path = self.run.checkpoints / f"episode-{self.episodes:06d}.safetensors"
         save_checkpoint(path, model, self.cfg, n_obs, n_actions, episode=self.episodes)
+        self.run.save_trainer({"algo": self.cfg.algo, "episodes": self.episodes,
+                               "moving_average": self.moving_average, "elapsed_s": self.elapsed(), **trainer})
         return path
 
-    def finish(self, wall_time_s: float | None = None, **summary: object) -> None:
-        """Write summary.json; ``wall_time_s`` defaults to the time since the folder was made."""
-        self._metrics.close()
-        wall = time.time() - self.started if wall_time_s is None else wall_time_s
-        summary = {"episodes": self.episodes, "wall_time_s": round(wall, 2),
-                   "final_moving_average": self.moving_average, **summary}
-        (self.path / "summary.json").write_text(json.dumps(summary, indent=2))
+    def resume(self, **parts: nn.Module | torch.optim.Optimizer | np.random.Generator) -> dict:
+        """Load the last checkpoint's trainer state into ``parts`` (:meth:`restore`) and return it. Only then are
+        the rows, checkpoints and TensorBoard points written after it (by a run stopped before its next one)
+        dropped, so the run goes on from there as if never stopped, and a refused resume changes nothing."""
+        state = self.run.load_trainer(self.cfg.device)
+        if state.get("algo") != self.cfg.algo:
+            raise BadInputError(f"cannot be resumed as {self.cfg.algo}: it is a {state.get('algo')!r} run",
+                                self.run.trainer_path)
+        try:
+            self.episodes, self.elapsed_before = int(state["episodes"]), float(state["elapsed_s"])
+            self.moving_average = None if state["moving_average"] is None else float(state["moving_average"])
+        except (KeyError, TypeError, ValueError):
+            raise self.unfit("episode counters") from None
+        self.restore(state, **parts)
+        self._rewind()
+        # the config it now goes on with (--steps may have raised the episodes), its provenance kept
+        (self.path / "config.yaml").write_text(yaml.safe_dump(
+            {**config_dict(self.cfg), "provenance": self.run.provenance}, sort_keys=False))
+        return state
+
+    def restore(self, state: dict, **parts: nn.Module | torch.optim.Optimizer | np.random.Generator) -> None:
+        """Load ``state[name]`` into each named part (:meth:`train.run.Run.restore`, and random generators); a
+        state that does not fit is one line."""
+        for name, rng in [(k, v) for k, v in parts.items() if isinstance(v, np.random.Generator)]:
+            try:
+                rng.bit_generator.state = state[name]
+            except (KeyError, TypeError, ValueError):
+                raise self.unfit(name) from None
+        self.run.restore(state, **{k: v for k, v in parts.items() if not isinstance(v, np.random.Generator)})
+
+    def unfit(self, key: str, detail: str = "") -> BadInputError:
+        """The one-line error for a trainer checkpoint whose ``key`` is missing or does not fit this config."""
+        return BadInputError(f"cannot be resumed: its trainer checkpoint's {key} is missing or does not fit this "
+                             f"config{f' ({detail})' if detail else ''}", self.run.trainer_path)
+
+    def _rewind(self) -> None:
+        metrics, kept = self.path / "metrics.jsonl", []
+        for line in metrics.read_text().splitlines() if metrics.exists() else []:
+            try:
+                if json.loads(line)["episode"] > self.episodes:
+                    break
+            except (ValueError, KeyError, TypeError):
+                break  # a row cut short by the stop
+            kept.append(line + "\n")
+        metrics.write_text("".join(kept))
+        for path in self.run.checkpoints.glob("episode-*.safetensors"):
+            number = path.stem.removeprefix("episode-")
+            if number.isdigit() and int(number) > self.episodes:
+                path.unlink()
+                path.with_suffix(".json").unlink(missing_ok=True)
+        (self.path / "summary.json").unlink(missing_ok=True)  # its presence marks a finished run
+        from torch.utils.tensorboard import SummaryWriter
+
+        # Reopened hiding the points past the checkpoint. TensorBoard reads event files in name order, the name
+        # starting with the second it was made: the new file must start in a later second than the old ones.
+        board = self.path / "tensorboard"
+        newest = max((int(f.name.split(".")[3]) for f in board.glob("events.out.tfevents.*")
+                      if f.name.split(".")[3].isdigit()), default=0)
+        while time.time() < newest + 1:
+            time.sleep(0.05)
+        self.run.tensorboard.close()
+        self.run.tensorboard = SummaryWriter(str(board), purge_step=self.episodes + 1)
+
+    def finish(self, wall_time_s: float | None = None, **summary: object) -> Path:
+        """Write summary.json; ``wall_time_s`` (this session's) defaults to the time since the folder was opened,
+        and the sessions before a resume are added to it."""
+        wall = (time.time() - self.run.started if wall_time_s is None else wall_time_s) + self.elapsed_before
+        return self.run.finish({"episodes": self.episodes, "wall_time_s": round(wall, 2),
+                                "final_moving_average": self.moving_average, **summary})
+
+    def __enter__(self) -> EpisodeLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.run.close()  # however training ended: the rows and scalars so far are on disk
 
 
 def save_checkpoint(path: Path, model: nn.Module, cfg: RLConfig, n_obs: int, n_actions: int, episode: int) -> None:
     """Weights as safetensors; algorithm, shapes and the env settings in a JSON sidecar."""
-    from safetensors.torch import save_file
-
-    save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(path))
-    sidecar = {"format_version": FORMAT_VERSION, "algo": cfg.algo, "kind": model.kind, "n_obs": n_obs,
-               "n_actions": n_actions, "hidden": list(cfg.hidden), "episode": episode, "env": cfg.env,
-               "uavs": cfg.uavs, "reward": cfg.reward, "env_options": cfg.env_options,
-               "factors": cfg.uavs if cfg.factored else None}
-    path.with_suffix(".json").write_text(json.dumps(sidecar, indent=2))
+    save_weights(path, model.state_dict(), {
+        "format_version": FORMAT_VERSION, "algo": cfg.algo, "kind": model.kind, "n_obs": n_obs,
+        "n_actions": n_actions, "hidden": list(cfg.hidden), "episode": episode, "env": cfg.env, "uavs": cfg.uavs,
+        "reward": cfg.reward, "env_options": cfg.env_options, "factors": cfg.uavs if cfg.factored else None})
 
 
 def checkpoints_of(run: str | Path) -> list[Path]:
@@ -285,6 +374,9 @@ def checkpoints_of(run: str | Path) -> list[Path]:
     if not found:
         raise BadInputError("is not a run folder with checkpoints (expected checkpoints/episode-*.safetensors)", run)
     return found
+
+
+MODELS: dict[str, type[nn.Module]] = {"actor_critic": ActorCritic, "q": QNetwork}
 
 
 class DiscretePolicy:
@@ -301,23 +393,14 @@ class DiscretePolicy:
     @classmethod
     def load(cls, path: str | Path, deterministic: bool = False, seed: int = 0) -> DiscretePolicy:
         """Load a checkpoint file, or a run folder's last checkpoint; damage is a clear error."""
-        from safetensors import SafetensorError
-        from safetensors.torch import load_file
-
         path = checkpoints_of(path)[-1]
-        sidecar = path.with_suffix(".json")
+        meta = load_sidecar(path, WHAT, kinds=tuple(MODELS), format_version=FORMAT_VERSION)
         try:
-            meta = json.loads(sidecar.read_text())
-            model_cls = {"actor_critic": ActorCritic, "q": QNetwork}[meta["kind"]]
-            model = model_cls(int(meta["n_obs"]), int(meta["n_actions"]), tuple(meta["hidden"]), meta.get("factors"))
-        except FileNotFoundError:
-            raise BadInputError("checkpoint has no JSON sidecar beside it", sidecar) from None
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
-            raise BadInputError("checkpoint sidecar is damaged or not an mghdata RL checkpoint", sidecar) from None
-        try:
-            model.load_state_dict(load_file(str(path)))
-        except (SafetensorError, RuntimeError, OSError) as exc:
-            raise BadInputError(f"cannot load checkpoint weights ({str(exc).splitlines()[0]})", path) from None
+            model = MODELS[meta["kind"]](int(meta["n_obs"]), int(meta["n_actions"]), tuple(meta["hidden"]),
+                                         meta.get("factors"))
+        except (KeyError, TypeError, ValueError, BadArgumentError):
+            raise BadInputError(f"sidecar is damaged or not an mghdata {WHAT}", path.with_suffix(".json")) from None
+        load_state(model, load_weights(path, "checkpoint"), path, "checkpoint")
         return cls(model, meta, deterministic, seed)
 
     @torch.no_grad()

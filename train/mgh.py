@@ -61,6 +61,7 @@ class MghConfig(DDPGConfig):
     """LeRobot dataset of expert QuadRoom flights: the replay buffer's start."""
     output: str
     variant: str = "mgh"
+    """mgh (HER + world-model transitions), ddpg, ddpg-her or ddpg-gan."""
     world_model: str | None = None
     """A ``train gan`` run folder (needed by ddpg-gan and mgh)."""
     real_samples: int = 10_000
@@ -83,12 +84,14 @@ class MghConfig(DDPGConfig):
     model_rollouts: int = 32
     """Imagined rollouts per episode (ddpg-gan, mgh)."""
     horizon: int = 3
+    """Steps of each imagined rollout (Algorithm 2's one-step prediction is 1)."""
     gan_updates: int = 1
     """Adversarial steps of the world model on real data per episode (lines 18-22); 0 freezes it."""
     gan_batch: int = 64
     eval_every: int = 1000
     """Real samples between closed-loop evaluations (``offline``: rounds)."""
     eval_episodes: int = 20
+    """Held-out episodes flown per evaluation."""
     success_threshold: float = 0.9
     """Success rate that counts as converged (see ``train.curves.convergence``)."""
     keep_best: bool = True
@@ -108,6 +111,7 @@ class MghConfig(DDPGConfig):
     """Evaluate and keep an average of the actor's recent weights (``DDPG.actor_average``, at this rate) rather
     than its latest, to smooth the dips between evaluations; flights use the latest; 0 is off."""
     seed: int = 0
+    """Seeds numpy and torch: the same seed trains the same run on the same machine."""
     threads: int = 2
     device: str = "cpu"
     """Where the networks run: the CPU only (small MLPs; the frame encoder and evaluation are CPU code)."""

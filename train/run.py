@@ -38,12 +38,14 @@ class Run:
         if resume:
             if not self.trainer_path.exists():
                 raise BadInputError("has no checkpoint to resume from (checkpoints/trainer.pt)", self.path)
+            self.provenance = _saved_provenance(self.path)
         else:
             remove_path(check_output(self.path, overwrite))
             (self.path / "checkpoints").mkdir(parents=True)
             facts = {"git_revision": git_revision(),
                      **{f"{name}_hash": input_hash(p) for name, p in (inputs or {}).items() if p},
                      **(provenance or {})}
+            self.provenance = facts
             (self.path / "config.yaml").write_text(yaml.safe_dump({**config_dict(cfg), "provenance": facts},
                                                                   sort_keys=False))
         from torch.utils.tensorboard import SummaryWriter
@@ -80,6 +82,17 @@ class Run:
 
     def load_trainer(self, device: str | torch.device = "cpu") -> dict:
         return load_trainer(self.trainer_path, device)
+
+    def restore(self, state: dict, **parts: Any) -> None:
+        """``part.load_state_dict(state[name])`` for every named part (models, optimisers) of a trainer
+        checkpoint; one of another configuration (other shapes, other parameter groups) is one line."""
+        try:
+            for name, part in parts.items():
+                part.load_state_dict(state[name])
+        except (KeyError, ValueError, RuntimeError) as exc:
+            reason = (str(exc).splitlines() or [exc.__class__.__name__])[0][:160]
+            raise BadInputError(f"cannot be resumed with this configuration (its checkpoint: {reason})",
+                                self.path) from None
 
     def finish(self, summary: dict) -> Path:
         """Write ``summary.json`` (the run's headline figures; its presence marks the run finished) and close."""
@@ -133,6 +146,16 @@ def torch_device(name: str) -> torch.device:
     if name == "cuda" and not torch.cuda.is_available():
         raise BadArgumentError("--device cuda: no CUDA device on this machine")
     return torch.device(name)
+
+
+def _saved_provenance(run: Path) -> dict:
+    """The ``provenance:`` block of a run's config.yaml (empty where it has none)."""
+    try:
+        saved = yaml.safe_load((run / "config.yaml").read_text())
+    except (OSError, yaml.YAMLError):
+        return {}
+    facts = saved.get("provenance") if isinstance(saved, dict) else None
+    return facts if isinstance(facts, dict) else {}
 
 
 def _plain(value: object) -> object:

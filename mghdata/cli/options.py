@@ -31,7 +31,8 @@ RUN_FOLDER_KEYS = {"provenance", "architecture"}
 
 @dataclass(frozen=True)
 class Flag:
-    """How one config field appears on the command line: its option names (default ``--field-name``)."""
+    """How one config field appears on the command line: its option names (default ``--field-name``), and
+    whether a new run needs it (``--resume`` takes it from the run's config)."""
 
     field: str
     names: tuple[str, ...] = ()
@@ -84,11 +85,10 @@ def _option(flag: Flag, f: Field, hint: Any, doc: str) -> inspect.Parameter:
         names = flag.names or (f"--{f.name.replace('_', '-')}/--no-{f.name.replace('_', '-')}",)
     else:
         names = flag.names or (f"--{f.name.replace('_', '-')}",)
-    default = _default(f)
-    option = typer.Option(*names, help=_help(doc, default), show_default=False)
-    return inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY,
-                             default=... if flag.required else None,
-                             annotation=Annotated[kind if flag.required else kind | None, option])
+    text = f"{doc} [required, except with --resume]" if flag.required else _help(doc, _default(f))
+    option = typer.Option(*names, help=text, show_default=False)
+    return inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=None,
+                             annotation=Annotated[kind | None, option])
 
 
 def _check_types(cls: type, values: dict, source: str) -> dict:
@@ -169,13 +169,16 @@ def stage_command(cls: type, flags: list[Flag], run: Callable[..., None], doc: s
 
         output, config = values.pop("output"), values.pop("config")
         overwrite, resume = values.pop("overwrite"), values.pop("resume")
-        extra = {"output": str(output), **(fixed(values) if fixed else {})}
+        extra = fixed(values) if fixed else {}
+        missing = [f"--{f.field.replace('_', '-')}" for f in flags if f.required and values[f.field] is None]
+        if missing and not resume:
+            raise BadArgumentError(f"give {' and '.join(missing)} (or --resume an existing run)")
         if resume:
             if config is not None:
                 raise BadArgumentError("--resume continues a run with its own config.yaml; drop --config")
-            cfg = saved_config(cls, output, **values)
+            cfg = saved_config(cls, output, **values, **extra)  # e.g. `train adqn --resume` of an a2c run: refused
         else:
-            cfg = build_config(cls, config, values, **extra)
+            cfg = build_config(cls, config, values, output=str(output), **extra)
         run(cfg, overwrite=overwrite, resume=resume)
 
     command.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]

@@ -113,7 +113,8 @@ def record(
     vehicle = make_vehicle("sim", **settings) if source == Source.sim else None  # bad settings fail first
     flyer = quad_pilot(pilot)
     remove_path(check_output(output, overwrite))
-    vehicle = vehicle or make_vehicle(source.value, **settings)
+    if vehicle is None:
+        vehicle = make_vehicle(source.value, **settings)
     with vehicle:  # a Tello or an autopilot lands and lets go of its link whatever happens
         summary = run_record(vehicle, flyer, output, budget, seed=seed, source=source.value)
     finish_recording(f"{summary.episodes} episodes, {summary.samples} samples, success rate "
@@ -155,7 +156,6 @@ def _record_tactical(output: Path, pilot: str, episodes: int, seed: int | None, 
     outcomes = ", ".join(f"{k} {v}" for k, v in sorted(rec.outcomes.items()))
     finish_recording(f"{rec.episodes} episodes ({outcomes}), {rec.samples} samples in {rec.wall_s:.1f} s "
                      f"({rec.samples_per_s:,.0f} samples/s) -> {rec.path}", rec.interrupted)
-
 
 
 @app.command()
