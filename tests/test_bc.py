@@ -72,6 +72,35 @@ def test_ppo_init_starts_from_the_bc_actor_exactly_and_warm_up_leaves_it(bc_run:
     assert any(not torch.equal(after.state_dict()[k], v) for k, v in bc.state_dict().items() if "critics" in k)
 
 
+def test_bc_resumed_after_two_epochs_ends_as_an_uninterrupted_run(cgf_dataset: Path, tmp_path: Path) -> None:
+    import yaml
+
+    from mghdata.errors import BadArgumentError
+    from train.run import saved_config
+
+    def cfg(name: str, epochs: int) -> BCConfig:
+        return BCConfig(dataset=str(cgf_dataset), output=str(tmp_path / name), epochs=epochs, batch_size=256)
+
+    def rows(run: Path) -> list[dict]:
+        return [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+
+    whole = train(cfg("whole", 3), progress=False)
+    part = train(cfg("part", 2), progress=False)
+    assert train(saved_config(BCConfig, part, epochs=3), resume=True, progress=False) == part
+    assert [r["epoch"] for r in rows(part)] == [r["epoch"] for r in rows(whole)] == [1, 2, 3]
+    assert rows(part)[-1] == pytest.approx(rows(whole)[-1])   # model, optimiser and shuffling carried on
+    model, meta = load_policy(part)
+    assert meta["stage"] == "bc" and model.spec.n_agents >= 1
+    summaries = [json.loads((r / "summary.json").read_text()) for r in (part, whole)]
+    assert summaries[0]["best_epoch"] == summaries[1]["best_epoch"] and summaries[0]["epochs"] == 3
+    provenance = yaml.safe_load((part / "config.yaml").read_text())["provenance"]
+    assert provenance["dataset_hash"] and provenance["git_revision"] and provenance["scenario"] == "a2g-3v2"
+    with pytest.raises(BadInputError, match="no checkpoint to resume from"):
+        train(cfg("never-started", 3), resume=True, progress=False)
+    with pytest.raises(BadArgumentError, match="--device"):
+        BCConfig(dataset="-", output="-", device="tpu")
+
+
 def test_bc_refuses_a_dataset_that_is_not_tactical(quad_dataset: Path, tmp_path: Path) -> None:
     with pytest.raises(BadInputError, match="not a tactical dataset"):
         train(BCConfig(dataset=str(quad_dataset), output=str(tmp_path / "bc")), progress=False)
@@ -103,7 +132,7 @@ def test_cgf_commands_end_to_end(bc_run: Path, tmp_path: Path, cgf_dataset: Path
 @pytest.mark.parametrize("args,message", [
     (["train", "ppo", "--init", "nowhere", "-o", "OUT"], "no such run folder"),
     (["train", "ppo", "--algo", "three-worker", "-o", "OUT"], "--algo must be one of"),
-    (["train", "ppo", "--resume", "-o", "OUT"], "not a PPO run folder"),
+    (["train", "ppo", "--resume", "-o", "OUT"], "not a run folder"),
     (["eval", "tactical", "nowhere", "-o", "OUT"], "no such run folder"),
     (["record", "--source", "tactical", "--pilot", "policy:nowhere", "--episodes", "1", "-o", "OUT.mcap"],
      "no such run folder"),

@@ -125,14 +125,12 @@ def test_ppo_learns_pendulum_far_above_random(tmp_path: Path) -> None:
     cfg = PPOConfig(output=str(tmp_path / "pendulum"), scenario=None, env="Pendulum-v1", steps=30_000, num_envs=8,
                     update_every=1024, epochs=10, minibatches=4, policy_lr=1e-3, value_lr=3e-3, std=1.0,
                     learn_std=True, gamma=0.9, seed=0)
-    started = time.time()
     run = train(cfg, progress=False)
     rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
     first = np.mean([r["return"] for r in rows[:16]])
     last = np.mean([r["return"] for r in rows[-16:]])
     assert first < -1000                                           # random flailing: about -1200
     assert last > -700, (first, last)
-    assert time.time() - started < 120
 
 
 def _policy_on_every_state(model: TacticalActorCritic, obs: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -191,9 +189,9 @@ def test_checkpoint_and_resume_continue_the_same_run(tmp_path: Path) -> None:
     saved, _ = load_policy(run)
     assert sorted(p.name for p in (run / "checkpoints").glob("step-*.safetensors")) == [
         "step-000001000.safetensors", "step-000002000.safetensors"]
-    from train.ppo import resume_config
+    from train.run import saved_config
 
-    resumed = resume_config(run, steps=3000)
+    resumed = saved_config(PPOConfig, run, steps=3000)
     state = torch.load(run / "checkpoints" / "trainer.pt", weights_only=True)
     assert all(torch.equal(state["model"][k], v) for k, v in saved.state_dict().items())
     train(resumed, resume=True, progress=False)

@@ -391,16 +391,16 @@ def test_checkpoint_round_trip_and_damage(gan_run: Path, quad_dataset: Path, tmp
     broken = tmp_path / "broken.safetensors"
     broken.write_bytes((tmp_path / "copy.safetensors").read_bytes()[:5000])
     (tmp_path / "broken.json").write_text((tmp_path / "copy.json").read_text())
-    with pytest.raises(BadInputError, match="corrupt or mismatched"):
+    with pytest.raises(BadInputError, match="cannot load world-model weights"):
         WorldModel.load(broken)
     sidecar = json.loads((tmp_path / "copy.json").read_text())
     sidecar["architecture"]["width"] = 24
     (tmp_path / "copy.json").write_text(json.dumps(sidecar))
-    with pytest.raises(BadInputError, match="corrupt or mismatched"):
+    with pytest.raises(BadInputError, match="world-model weights do not fit its sidecar's architecture"):
         WorldModel.load(tmp_path / "copy.safetensors")
     sidecar["architecture"]["width"], sidecar["format_version"] = 16, 1
     (tmp_path / "copy.json").write_text(json.dumps(sidecar))
-    with pytest.raises(BadInputError, match="format 1; this version of mghdata reads format 6"):
+    with pytest.raises(BadInputError, match="format 1; this version reads format 6"):
         WorldModel.load(tmp_path / "copy.safetensors")
     with pytest.raises(BadInputError, match="no world-model checkpoint"):
         WorldModel.load(tmp_path / "nothing")

@@ -7,26 +7,27 @@ mean), each tactical head by cross-entropy over the *valid* actions only (the ma
 logged step). ``four-worker`` heads imitate every group the rules chose in a step; ``hybrid``
 must squeeze them into one action (fire before self before message), which is why the paper
 clones with the four-worker layout (§4.3). Validation holds out whole engagements.
+
+The run folder is :class:`train.run.Run`'s: a ``metrics.jsonl`` row per epoch, ``policy.safetensors`` the best
+validation epoch's policy, ``checkpoints/trainer.pt`` the latest epoch's state for ``--resume``.
 """
 
 from __future__ import annotations
 
-import json
 import re
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
-import yaml
 
 from mghdata.errors import BadArgumentError, BadInputError
 from mghdata.lerobot.folder import LeRobotFolder
-from mghdata.outputs import check_output, remove_path
+from mghdata.outputs import check_output
 from mghdata.tactical.actions import TacticalLayout
 from train.progress import episode_progress
-from train.provenance import dataset_hash, git_revision
+from train.run import Run, torch_device
 from train.tactical_policy import ALGOS, PolicySpec, TacticalActorCritic, as_tensor, save_policy
 
 _REQUIRED = ("observation.state", "action", "action.tactical", "action.mask", "log_episode", "agent_index")
@@ -46,6 +47,8 @@ class BCConfig:
     val_fraction: float = 0.1
     """Engagements held out for validation."""
     seed: int = 0
+    device: str = "cpu"
+    """cpu, cuda or auto (the network is a small MLP: the CPU is usually as fast)."""
     threads: int = 2
 
     def __post_init__(self) -> None:
@@ -54,6 +57,8 @@ class BCConfig:
             raise BadArgumentError(f"--heads must be one of {', '.join(ALGOS)}, not {self.heads!r}")
         if self.epochs < 1 or self.batch_size < 1 or not 0 <= self.val_fraction < 1:
             raise BadArgumentError("--epochs and --batch-size must be at least 1, --val-fraction in [0, 1)")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise BadArgumentError(f"--device must be auto, cpu or cuda, got {self.device!r}")
 
 
 @dataclass
@@ -159,66 +164,76 @@ def losses(model: TacticalActorCritic, obs: torch.Tensor, mask: torch.Tensor, ma
     return total, stats
 
 
-def train(cfg: BCConfig, overwrite: bool = False, progress: bool = True) -> Path:
-    """Clone into ``cfg.output``; returns the run folder (``policy.safetensors`` is the best validation epoch)."""
-    from torch.utils.tensorboard import SummaryWriter
-
+def train(cfg: BCConfig, overwrite: bool = False, resume: bool = False, progress: bool = True) -> Path:
+    """Clone into ``cfg.output`` (or continue it with ``resume``, to ``cfg.epochs``); returns the run folder
+    (``policy.safetensors`` is the best validation epoch)."""
+    if not resume:
+        check_output(cfg.output, overwrite)
+    device = torch_device(cfg.device)
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     data = load_cloning_data(cfg.dataset)
     tactical, mask = targets(data, cfg.heads)
     train_rows, val_rows = split_engagements(data.engagement, cfg.val_fraction, cfg.seed)
-    spec = policy_spec(data, cfg)
-    model = TacticalActorCritic(spec)
+    model = TacticalActorCritic(policy_spec(data, cfg)).to(device)
     optimiser = torch.optim.Adam(model.actor_parameters(), lr=cfg.lr)
-    run = check_output(cfg.output, overwrite)
-    remove_path(run)
-    run.mkdir(parents=True)
-    (run / "config.yaml").write_text(yaml.safe_dump(
-        {**asdict(cfg), "hidden": list(cfg.hidden), "git_revision": git_revision(),
-         "dataset_hash": dataset_hash(cfg.dataset), "scenario": data.scenario, "samples": len(data),
-         "train_samples": int(len(train_rows)), "val_samples": int(len(val_rows))}, sort_keys=False))
-    writer = SummaryWriter(str(run / "tensorboard"))
-    T = {k: torch.as_tensor(v) for k, v in (("obs", data.obs), ("man", data.manoeuvre), ("tac", tactical),
-                                             ("mask", mask.astype(np.int8)))}
+    T = {k: torch.as_tensor(v, device=device) for k, v in (("obs", data.obs), ("man", data.manoeuvre),
+                                                           ("tac", tactical), ("mask", mask.astype(np.int8)))}
     rng = np.random.default_rng(cfg.seed)
-    best, started, last = float("inf"), time.time(), {}
-    with episode_progress(cfg.epochs, "behaviour cloning", progress) as advance, \
-            (run / "metrics.jsonl").open("w") as metrics:
-        for epoch in range(1, cfg.epochs + 1):
-            model.train()
-            sums: dict[str, float] = {}
-            order = rng.permutation(train_rows)
-            batches = [order[i:i + cfg.batch_size] for i in range(0, len(order), cfg.batch_size)]
-            for rows in batches:
-                loss, stats = losses(model, T["obs"][rows], T["mask"][rows], T["man"][rows], T["tac"][rows])
-                optimiser.zero_grad()
-                loss.backward()
-                optimiser.step()
-                sums["loss"] = sums.get("loss", 0.0) + loss.item() / len(batches)
-            row = {"epoch": epoch, "train_loss": sums["loss"]}
-            if len(val_rows):
-                model.eval()
-                with torch.no_grad():
-                    v = val_rows
-                    val_loss, val_stats = losses(model, T["obs"][v], T["mask"][v], T["man"][v], T["tac"][v])
-                row |= {"val_loss": val_loss.item(), **{f"val_{k}": x for k, x in val_stats.items()}}
-            metrics.write(json.dumps(row) + "\n")
-            metrics.flush()
-            for k, x in row.items():
-                if k != "epoch" and isinstance(x, float) and np.isfinite(x):
-                    writer.add_scalar(k, x, epoch)
-            score = row.get("val_loss", row["train_loss"])
-            if score < best:
-                best, last = score, row
-                save_policy(run / "policy.safetensors", model, stage="bc", algo=cfg.heads, epoch=epoch)
-            advance()
-    writer.close()
-    summary = {"samples": len(data), "epochs": cfg.epochs, "best_epoch": last.get("epoch"),
-               "wall_time_s": round(time.time() - started, 1), "scenario": data.scenario, "heads": cfg.heads,
-               **{k: v for k, v in last.items() if k.startswith("val_")}}
-    (run / "summary.json").write_text(json.dumps(summary, indent=2))
-    return run
+    start, best, last, wall = 0, float("inf"), {}, 0.0
+    with Run(cfg, overwrite=overwrite, resume=resume, inputs={"dataset": cfg.dataset},
+             provenance={"scenario": data.scenario, "samples": len(data), "train_samples": int(len(train_rows)),
+                         "val_samples": int(len(val_rows))}) as run:
+        if resume:
+            state = run.load_trainer(device)
+            run.restore(state, model=model, optimiser=optimiser)
+            start, best, last, wall = int(state["epoch"]), float(state["best"]), dict(state["best_row"]), \
+                float(state["wall_time_s"])
+            rng.bit_generator.state = state["rng"]
+            torch.set_rng_state(state["torch_rng"].cpu())
+        with episode_progress(cfg.epochs, "behaviour cloning", progress) as advance:
+            advance(start)
+            for epoch in range(start + 1, cfg.epochs + 1):
+                row = _epoch(model, optimiser, T, rng.permutation(train_rows), val_rows, cfg.batch_size)
+                row = {"epoch": epoch, **row}
+                run.log(row)
+                run.scalars(epoch, {("eval/" if k.startswith("val_") else "losses/") + k: x for k, x in row.items()
+                                    if k != "epoch" and isinstance(x, float) and np.isfinite(x)})
+                score = row.get("val_loss", row["train_loss"])
+                if score < best:
+                    best, last = score, row
+                    save_policy(run.path / "policy.safetensors", model, stage="bc", algo=cfg.heads, epoch=epoch)
+                run.save_trainer({"model": model.state_dict(), "optimiser": optimiser.state_dict(), "epoch": epoch,
+                                  "best": best, "best_row": last, "rng": rng.bit_generator.state,
+                                  "torch_rng": torch.get_rng_state(),
+                                  "wall_time_s": wall + time.time() - run.started})
+                advance()
+        return run.finish({"samples": len(data), "epochs": cfg.epochs, "best_epoch": last.get("epoch"),
+                           "wall_time_s": round(wall + time.time() - run.started, 1), "scenario": data.scenario,
+                           "heads": cfg.heads, **{k: v for k, v in last.items() if k.startswith("val_")}})
+
+
+def _epoch(model: TacticalActorCritic, optimiser: torch.optim.Optimizer, T: dict[str, torch.Tensor],
+           order: np.ndarray, val_rows: np.ndarray, batch_size: int) -> dict:
+    """One pass over the training rows in ``order``, then the validation figures; the epoch's metrics row."""
+    model.train()
+    device = T["obs"].device
+    batches = [torch.as_tensor(order[i:i + batch_size], device=device) for i in range(0, len(order), batch_size)]
+    total = 0.0
+    for rows in batches:
+        loss, _ = losses(model, T["obs"][rows], T["mask"][rows], T["man"][rows], T["tac"][rows])
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        total += loss.item() / len(batches)
+    row = {"train_loss": total}
+    if len(val_rows):
+        model.eval()
+        with torch.no_grad():
+            v = torch.as_tensor(val_rows, device=device)
+            val_loss, val_stats = losses(model, T["obs"][v], T["mask"][v], T["man"][v], T["tac"][v])
+        row |= {"val_loss": val_loss.item(), **{f"val_{k}": x for k, x in val_stats.items()}}
+    return row
 
 
 def predict(model: TacticalActorCritic, data: CloningData, heads: str) -> tuple[np.ndarray, np.ndarray]:

@@ -12,10 +12,9 @@ models also regress the generator's flow on the optical flow of the logged pair
 motion slowly. ``--model mse`` is the same generator trained by the
 regression terms only: the paper's "naive" model.
 
-A run folder holds ``config.yaml``, ``metrics.jsonl``, TensorBoard events,
-``checkpoints/generator.safetensors`` (+ JSON sidecar with the architecture,
-normaliser and fidelity figures), ``checkpoints/trainer.pt`` for ``--resume``,
-and, once ``eval.world_model.score_run`` has scored it (``mghdata train gan`` does), ``fidelity.json``:
+The run folder is :class:`train.run.Run`'s (one ``metrics.jsonl`` row per epoch) with
+``checkpoints/generator.safetensors`` (+ JSON sidecar: architecture, normaliser, provenance) and,
+once ``eval.world_model.score_run`` has scored it (``mghdata train gan`` does), ``fidelity.json``:
 homography error, PSNR and state error on the held-out episodes.
 
 Speed: the discriminator judges real and generated transitions in one batch,
@@ -26,7 +25,6 @@ computes it natively, as on CPUs with AVX512-BF16/AMX.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -39,9 +37,10 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from mghdata.errors import BadArgumentError, BadInputError
 from mghdata.lerobot.transitions import Transitions, load_transitions
-from mghdata.outputs import check_output, remove_path
+from mghdata.outputs import check_output
+from train.checkpoint import load_trainer
 from train.motion import OpticalFlow
-from train.provenance import dataset_hash, git_revision
+from train.run import Run, torch_device
 from train.world_model import Architecture, Discriminator, Generator, Normaliser, WorldModel, images_to_tensor
 
 
@@ -59,13 +58,10 @@ class GanConfig:
     lr: float = 2e-4
     decay_after: float = 0.5
     """Fraction of the run after which the learning rate falls linearly to zero at its end (pix2pix's
-    schedule; 8K samples, 20 epochs: homography error 0.012-0.014 lower than a constant rate for the
-    MSE model, 0.005-0.012 for the GAN); 1 keeps it constant."""
+    schedule); 1 keeps it constant."""
     camera_lr_scale: float = 20.0
-    """The camera head's learning rate (and its focal lengths') over ``lr``. Through a wrong depth, rotation
-    and translation explain a pair's flow almost equally well, so at ``lr`` the head settles early on a
-    pitch ~20 % short of the true one and the depth and free flow make up for it. 8K samples, 20 epochs,
-    758 held-out pairs, homography error at 1 / 5 / 20x: MSE 0.150 / 0.113 / 0.085, GAN 0.155 / 0.119 / 0.095."""
+    """The camera head's learning rate (and its focal lengths') over ``lr``: at ``lr`` the head settles early
+    on a wrong pitch (a wrong depth explains a pair's flow almost as well) and never recovers."""
     recon_weight: float = 100.0
     """Weight of the regression term against the adversarial one (pix2pix uses 100)."""
     state_weight: float = 1.0
@@ -75,27 +71,22 @@ class GanConfig:
     disc_width: int = 16
     """Channels of the discriminator's first level (see ``Architecture.disc_width``)."""
     disc_blur: float = 2.0
-    """Standard deviation (pixels) of a Gaussian low-pass on the frames the discriminator sees; 0 shows them
-    as they are. A generated frame is a bilinear resampling of s_t, softer than a rendered one at sub-pixel
-    motions, and a discriminator shown sharp frames scores a real next frame moved by a whole pixel above the
-    true one, so its gradient pulls the warp towards whole-pixel motions (``bench/bench_discriminator_shift.py``).
-    8K samples, 20 epochs, 758 held-out pairs, homography error at 0 / 1 / 2 px: 0.095 / 0.090 / 0.086."""
+    """Standard deviation (pixels) of a Gaussian low-pass on the frames the discriminator sees (0: none): shown
+    sharp frames it learns that a sub-pixel warp's resampling softens them, and pulls the warp to whole pixels
+    (``bench/bench_discriminator_shift.py``)."""
     previous_action: bool = True
     """Condition the generator on a_t-1 as well as a_t (see ``Architecture.previous_action``): with the
-    airframe's command latency the first 50 ms of a step fly the previous command, and no state says how
-    fast it yaws (8K samples, 20 epochs, MSE model: homography error 0.187 -> 0.159); False gives the
-    paper's inputs."""
+    airframe's command latency the first 50 ms of a step fly the previous command; False gives the paper's inputs."""
     val_fraction: float = 0.1
     """Episodes held out for the fidelity figures."""
     eval_pairs: int = 256
     seed: int = 0
     device: str = "auto"
+    """auto (CUDA where present), cpu or cuda."""
     threads: int = 2
     precision: str = "auto"
     """fp32, bf16 (autocast; float32 weights, warp and losses) or auto: bf16 where the device computes it
-    natively (AVX512-BF16/AMX CPUs, recent GPUs), else fp32. bf16 trains the GAN ~1.35x faster here with
-    the same homography error as fp32 (0.228 against 0.228 at 8K), and the MSE model with about the
-    same (0.223 against 0.228)."""
+    natively (AVX512-BF16/AMX CPUs, recent GPUs), else fp32."""
     extra: dict = field(default_factory=dict)
 
     def architecture(self, image_size: int = 64, action_dim: int = 4) -> Architecture:
@@ -114,10 +105,8 @@ class GanConfig:
             raise BadArgumentError(f"decay_after must be between 0 and 1, got {self.decay_after}")
         if self.precision not in ("auto", "bf16", "fp32"):
             raise BadArgumentError(f"precision must be auto, bf16 or fp32, got {self.precision!r}")
-
-
-def _device(name: str) -> torch.device:
-    return torch.device("cuda" if name == "auto" and torch.cuda.is_available() else ("cpu" if name == "auto" else name))
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise BadArgumentError(f"--device must be auto, cpu or cuda, got {self.device!r}")
 
 
 def _autocast(precision: str, device: torch.device) -> torch.autocast:
@@ -166,7 +155,7 @@ def split_episodes(data: Transitions, val_fraction: float, seed: int) -> tuple[n
 
 class _Batches:
     """Transitions as normalised tensors, batch by batch, with the logged pairs' optical flow and where it is
-    trusted when ``flow`` (computed the first time a transition is drawn, then kept: ~5 ms a pair, 36 KB)."""
+    trusted when ``flow`` (computed the first time a transition is drawn, then kept)."""
 
     def __init__(self, data: Transitions, normaliser: Normaliser, device: torch.device, flow: bool = False) -> None:
         self.data, self.normaliser, self.device = data, normaliser, device
@@ -194,17 +183,15 @@ class _Batches:
 
 
 def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progress: bool = True) -> Path:
-    """Train a world model into ``cfg.output``; returns the run folder."""
-    run = Path(cfg.output)
+    """Train a world model into ``cfg.output`` (or continue it with ``resume``, to ``cfg.epochs``); returns the
+    run folder."""
     if not resume:
-        remove_path(check_output(run, overwrite))
-    elif not (run / "checkpoints" / "trainer.pt").exists():
-        raise BadInputError("has no checkpoint to resume from", run)
+        check_output(cfg.output, overwrite)  # before the dataset is read: fail fast
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     rng = np.random.default_rng(cfg.seed)
-    device = _device(cfg.device)
+    device = torch_device(cfg.device)
 
     data = load_transitions(cfg.dataset)
     train_rows, val_rows = split_episodes(data, cfg.val_fraction, cfg.seed)
@@ -219,68 +206,56 @@ def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progres
     G, D = Generator(arch).to(device), Discriminator(arch).to(device)
     opt_g = generator_optimiser(G, cfg)
     opt_d = torch.optim.Adam(D.parameters(), lr=cfg.lr, betas=(0.5, 0.999))
-    start_epoch = 0
-    if resume:
-        try:
-            state = torch.load(run / "checkpoints" / "trainer.pt", weights_only=True, map_location=device)
-            G.load_state_dict(state["generator"])
-            D.load_state_dict(state["discriminator"])
-            opt_g.load_state_dict(state["opt_g"])
-            opt_d.load_state_dict(state["opt_d"])
-        except (OSError, KeyError, ValueError, RuntimeError) as exc:
-            raise BadInputError("cannot be resumed with this configuration (its checkpoint: "
-                                f"{str(exc).splitlines()[0][:160]})", run) from None
-        start_epoch = int(state["epoch"])
-        rng = np.random.default_rng([cfg.seed, start_epoch])
-    run.mkdir(parents=True, exist_ok=True)
-    provenance = {"dataset_hash": dataset_hash(cfg.dataset), "git_revision": git_revision(),
-                  "train_transitions": int(len(train_rows)), "val_transitions": int(len(val_rows))}
-    (run / "config.yaml").write_text(yaml.safe_dump({**asdict(cfg), "architecture": asdict(arch),
-                                                     "provenance": provenance}, sort_keys=False))
-    from torch.utils.tensorboard import SummaryWriter
-
-    writer = SummaryWriter(str(run / "tensorboard"))
-    batches = _Batches(data, normaliser, device, flow=cfg.flow_weight > 0)
-    steps_per_epoch = len(train_rows) // cfg.batch_size
-    step = start_epoch * steps_per_epoch
-    model = WorldModel(G, normaliser, cfg.model, device)
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-               TextColumn("{task.fields[status]}"))
-    with Progress(*columns, disable=not progress) as bar, open(run / "metrics.jsonl", "a") as metrics:
-        task = bar.add_task(f"training {cfg.model}", total=cfg.epochs * steps_per_epoch,
-                            completed=step, status="")
-        for epoch in range(start_epoch, cfg.epochs):
-            G.train()
-            D.train()
-            started, sums = time.perf_counter(), {}
-            order = rng.permutation(train_rows)
-            for i in range(steps_per_epoch):
-                b = batches(order[i * cfg.batch_size:(i + 1) * cfg.batch_size])
-                _set_lr((opt_g, opt_d), learning_rate(cfg, step / (cfg.epochs * steps_per_epoch)))
-                losses = gan_update(cfg, G, D, opt_g, opt_d, b)
-                for k, v in losses.items():
-                    sums[k] = sums.get(k, 0.0) + v
-                step += 1
-                if step % 20 == 0:
+    with Run(cfg, overwrite=overwrite, resume=resume, inputs={"dataset": cfg.dataset},
+             provenance={"architecture": asdict(arch), "train_transitions": int(len(train_rows)),
+                         "val_transitions": int(len(val_rows))}) as run:
+        start_epoch = 0
+        if resume:
+            state = run.load_trainer(device)
+            run.restore(state, generator=G, discriminator=D, opt_g=opt_g, opt_d=opt_d)
+            start_epoch = int(state.get("epoch", 0))
+            rng = np.random.default_rng([cfg.seed, start_epoch])
+        sidecar_facts = {k: v for k, v in run.provenance.items() if k != "architecture"}
+        batches = _Batches(data, normaliser, device, flow=cfg.flow_weight > 0)
+        steps_per_epoch = len(train_rows) // cfg.batch_size
+        step = start_epoch * steps_per_epoch
+        model = WorldModel(G, normaliser, cfg.model, device)
+        columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                   TextColumn("{task.fields[status]}"))
+        row: dict = {}
+        with Progress(*columns, disable=not progress) as bar:
+            task = bar.add_task(f"training {cfg.model}", total=cfg.epochs * steps_per_epoch,
+                                completed=step, status="")
+            for epoch in range(start_epoch, cfg.epochs):
+                G.train()
+                D.train()
+                started, sums = time.perf_counter(), {}
+                order = rng.permutation(train_rows)
+                for i in range(steps_per_epoch):
+                    b = batches(order[i * cfg.batch_size:(i + 1) * cfg.batch_size])
+                    _set_lr((opt_g, opt_d), learning_rate(cfg, step / (cfg.epochs * steps_per_epoch)))
+                    losses = gan_update(cfg, G, D, opt_g, opt_d, b)
                     for k, v in losses.items():
-                        writer.add_scalar(f"losses/{k}", v, step)
-                bar.update(task, advance=1, status=f"recon {losses['recon']:.4f}")
-            G.eval()
-            seconds = time.perf_counter() - started
-            val = _validation(G, batches, val_rows)
-            row = {"epoch": epoch + 1, "step": step, "samples_per_s": steps_per_epoch * cfg.batch_size / seconds,
-                   "lr": opt_g.param_groups[0]["lr"],
-                   **{f"train_{k}": v / steps_per_epoch for k, v in sums.items()}, **val}
-            metrics.write(json.dumps(row) + "\n")
-            metrics.flush()
-            for k, v in val.items():
-                writer.add_scalar(f"eval/{k}", v, step)
-            writer.add_scalar("charts/samples_per_s", row["samples_per_s"], step)
-            model.save(run / "checkpoints" / "generator.safetensors", {"epoch": epoch + 1, **provenance})
-            torch.save({"generator": G.state_dict(), "discriminator": D.state_dict(), "opt_g": opt_g.state_dict(),
-                        "opt_d": opt_d.state_dict(), "epoch": epoch + 1}, run / "checkpoints" / "trainer.pt")
-    writer.close()
-    return run
+                        sums[k] = sums.get(k, 0.0) + v
+                    step += 1
+                    if step % 20 == 0:
+                        run.scalars(step, {f"losses/{k}": v for k, v in losses.items()})
+                    bar.update(task, advance=1, status=f"recon {losses['recon']:.4f}")
+                G.eval()
+                seconds = time.perf_counter() - started
+                val = _validation(G, batches, val_rows)
+                row = {"epoch": epoch + 1, "step": step, "samples_per_s": steps_per_epoch * cfg.batch_size / seconds,
+                       "lr": opt_g.param_groups[0]["lr"],
+                       **{f"train_{k}": v / steps_per_epoch for k, v in sums.items()}, **val}
+                run.log(row)
+                run.scalars(step, {**{f"eval/{k}": v for k, v in val.items()},
+                                   "charts/samples_per_s": row["samples_per_s"], "charts/learning_rate": row["lr"]})
+                model.save(run.checkpoints / "generator.safetensors", {"epoch": epoch + 1, **sidecar_facts})
+                run.save_trainer({"generator": G.state_dict(), "discriminator": D.state_dict(),
+                                  "opt_g": opt_g.state_dict(), "opt_d": opt_d.state_dict(), "epoch": epoch + 1})
+        return run.finish({"model": cfg.model, "epochs": cfg.epochs, "steps": step,
+                           "wall_time_s": round(time.time() - run.started, 1),
+                           **{k: v for k, v in row.items() if k.startswith("val_")}})
 
 
 def multiscale_mse(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -374,7 +349,7 @@ class OnlineGan:
             known = {"camera_lr_scale": 1.0, "disc_blur": 0.0,  # as runs made before the options trained
                      **{k: saved[k] for k in GanConfig.__dataclass_fields__ if k in saved}}
             self.cfg = GanConfig(**known)
-            state = torch.load(trainer, weights_only=True, map_location=model.device)
+            state = load_trainer(trainer, model.device)
             self.model = model
             self.D = Discriminator(model.arch).to(model.device)
             self.D.load_state_dict(state["discriminator"])

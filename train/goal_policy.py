@@ -16,7 +16,6 @@ A :class:`GoalPolicy` flies wherever frames come from: the QuadRoom env
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import cv2
@@ -29,6 +28,7 @@ from mghdata.errors import BadInputError
 from mghdata.quadroom.pilots import Pilot
 from mghdata.quadroom.target import DESIRED_GOAL
 from mghdata.vehicles.base import Observation
+from train.checkpoint import load_sidecar, load_state, load_weights, save_weights
 from train.nets import mlp
 from train.world_model import Normaliser, images_to_tensor
 
@@ -110,48 +110,33 @@ class GoalPolicy:
         return self.act_on(self.observe(images, states), goals)
 
     def save(self, path: str | Path, extra: dict | None = None) -> None:
-        from safetensors.torch import save_file
-
-        path = Path(path)
         tensors = {f"encoder.{k}": v for k, v in self.encoder.state_dict().items()}
         tensors.update({f"actor.{k}": v for k, v in self.actor.state_dict().items()})
-        save_file({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, str(path))
-        sidecar = {"format_version": FORMAT_VERSION, "kind": "goal_policy", "image_size": self.encoder.image_size,
-                   "features": self.encoder.n_features, "hidden": list(self.hidden),
-                   "state_mean": self.normaliser.mean.tolist(), "state_std": self.normaliser.std.tolist(),
-                   **self.meta, **(extra or {})}
-        path.with_suffix(".json").write_text(json.dumps(sidecar, indent=2))
+        save_weights(path, tensors, {"format_version": FORMAT_VERSION, "kind": "goal_policy",
+                                     "image_size": self.encoder.image_size, "features": self.encoder.n_features,
+                                     "hidden": list(self.hidden), "state_mean": self.normaliser.mean.tolist(),
+                                     "state_std": self.normaliser.std.tolist(), **self.meta, **(extra or {})})
 
     @classmethod
     def load(cls, path: str | Path) -> GoalPolicy:
-        """A ``.safetensors`` policy, or a run folder's final one; damage is a clear error."""
-        from safetensors import SafetensorError
-        from safetensors.torch import load_file
-
+        """A ``.safetensors`` policy, or a run folder's final one; damage is a one-line error."""
         path = Path(path)
         if path.is_dir():
             path = path / "checkpoints" / "policy.safetensors"
-        sidecar = path.with_suffix(".json")
-        if not path.exists() or not sidecar.exists():
-            raise BadInputError("no policy checkpoint (expected checkpoints/policy.safetensors and its .json)", path)
+        meta = load_sidecar(path, "policy", kinds=("goal_policy",), format_version=FORMAT_VERSION)
         try:
-            meta = json.loads(sidecar.read_text())
-            if meta.get("kind") != "goal_policy":
-                raise ValueError("not a goal policy")
             encoder = FrameEncoder(int(meta["image_size"]), int(meta["features"]))
-            normaliser = Normaliser(np.asarray(meta["state_mean"], np.float32), np.asarray(meta["state_std"],
-                                                                                          np.float32))
+            normaliser = Normaliser(np.asarray(meta["state_mean"], np.float32),
+                                    np.asarray(meta["state_std"], np.float32))
             hidden = tuple(int(h) for h in meta["hidden"])
             actor = mlp(encoder.n_features + len(normaliser.mean) + GOAL_DIM, ACTION_DIM, hidden)
         except (ValueError, KeyError, TypeError) as exc:
-            raise BadInputError(f"policy sidecar is damaged or not an mghdata policy ({exc})", sidecar) from None
-        try:
-            weights = load_file(str(path))
-            encoder.load_state_dict({k.removeprefix("encoder."): v for k, v in weights.items()
-                                     if k.startswith("encoder.")})
-            actor.load_state_dict({k.removeprefix("actor."): v for k, v in weights.items() if k.startswith("actor.")})
-        except (SafetensorError, RuntimeError, OSError) as exc:
-            raise BadInputError(f"cannot load policy weights ({str(exc).splitlines()[0][:160]})", path) from None
+            raise BadInputError(f"sidecar is damaged or not an mghdata policy ({exc.__class__.__name__}: {exc})",
+                                path.with_suffix(".json")) from None
+        weights = load_weights(path, "policy")
+        for prefix, module in (("encoder.", encoder), ("actor.", actor)):
+            load_state(module, {k.removeprefix(prefix): v for k, v in weights.items() if k.startswith(prefix)},
+                       path, "policy")
         return cls(encoder, actor, normaliser, hidden, meta)
 
 

@@ -17,38 +17,38 @@ Defaults are the paper's §5.2 (horizon 250 per agent, an update every 4,000 ste
 ``critic_warmup`` updates (3) so the first actor steps follow a critic that knows the policy
 (otherwise the first advantages are noise and wipe out what BC learned, §5.4), and there is no
 entropy bonus unless asked for.
+
+The run folder is :class:`train.run.Run`'s: ``metrics.jsonl`` has a row per episode, ``updates.jsonl``
+one per update, ``policy.safetensors`` the latest policy and ``checkpoints/step-*.safetensors`` earlier ones.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from collections import deque
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from functools import partial
 from pathlib import Path
 
 import numpy as np
 import torch
-import yaml
 
-from mghdata.errors import BadArgumentError, BadInputError
-from mghdata.outputs import check_output, remove_path
+from mghdata.errors import BadArgumentError
+from mghdata.outputs import check_output
 from train.ppo_envs import FOUR_WORKER_REWARDS, BatchEnv, GymBatchEnv, TacticalBatchEnv
 from train.progress import COLUMNS
-from train.provenance import git_revision
 from train.rollouts import Collectors, Rollout
+from train.run import Run, torch_device
 from train.tactical_policy import (
     ALGOS,
     WORKERS,
     TacticalActorCritic,
     load_policy,
+    policy_file,
     save_policy,
     transfer_state,
 )
-
-TRAINER_FILE = "trainer.pt"
 
 
 @dataclass(kw_only=True)
@@ -101,6 +101,8 @@ class PPOConfig:
     checkpoint_every: int = 10
     """Updates between checkpoints."""
     seed: int = 0
+    device: str = "cpu"
+    """Where the updates run: cpu, cuda or auto (rollouts are always played on the CPU; the networks are small)."""
     threads: int = 2
     wandb: bool = False
     """Also log to Weights & Biases in offline mode (inside the run folder)."""
@@ -122,6 +124,8 @@ class PPOConfig:
             raise BadArgumentError(f"--num-envs {self.num_envs} must be a multiple of --workers {self.workers}")
         if not 0 < self.gamma <= 1 or not 0 <= self.gae_lambda <= 1 or self.std <= 0:
             raise BadArgumentError("--gamma must be in (0, 1], --gae-lambda in [0, 1] and --std positive")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise BadArgumentError(f"--device must be auto, cpu or cuda, got {self.device!r}")
 
     @property
     def warmup_updates(self) -> int:
@@ -159,9 +163,10 @@ def ppo_update(model: TacticalActorCritic, optimiser: torch.optim.Optimizer, r: 
     """``cfg.epochs`` passes of minibatch updates over rollout ``r``; mean losses and diagnostics."""
     T, B, A = r.obs.shape[:3]
     rows = T * B
+    device = next(model.parameters()).device
 
     def flat(x: np.ndarray, dtype: torch.dtype = torch.float32) -> torch.Tensor:
-        return torch.as_tensor(x.reshape(rows, A, *x.shape[3:]), dtype=dtype)
+        return torch.as_tensor(x.reshape(rows, A, *x.shape[3:]), dtype=dtype, device=device)
 
     obs, mask, critic = flat(r.obs), flat(r.mask, torch.int8), flat(r.critic)
     raw, tactical = flat(r.raw_manoeuvre), flat(r.tactical, torch.long)
@@ -172,7 +177,7 @@ def ppo_update(model: TacticalActorCritic, optimiser: torch.optim.Optimizer, r: 
     count = 0
     for _ in range(cfg.epochs):
         kls = []
-        order = torch.as_tensor(rng.permutation(rows))
+        order = torch.as_tensor(rng.permutation(rows), device=device)
         for start in range(0, rows - size + 1, size):
             mb = order[start:start + size]
             heads = model.heads(obs[mb], mask[mb] if mask.shape[-1] else None)
@@ -184,7 +189,7 @@ def ppo_update(model: TacticalActorCritic, optimiser: torch.optim.Optimizer, r: 
             surrogate = torch.max(-a * ratio, -a * ratio.clamp(1 - cfg.clip, 1 + cfg.clip)).mean(0)
             value = model.values(critic[mb])
             value_loss = 0.5 * ((value - ret_t[mb]) ** 2).mean()
-            entropy = heads.entropy()[:, 1:].sum(-1).mean() if heads.logits else torch.zeros(())
+            entropy = heads.entropy()[:, 1:].sum(-1).mean() if heads.logits else torch.zeros((), device=device)
             policy_loss = surrogate.sum() - cfg.entropy * entropy
             loss = value_loss + (policy_loss if train_actor else 0.0)
             optimiser.zero_grad()
@@ -241,133 +246,108 @@ def initial_model(cfg: PPOConfig, env: BatchEnv) -> tuple[TacticalActorCritic, d
 
 # --- the run -------------------------------------------------------------------------------------------
 
-class _Run:
-    """config.yaml, metrics.jsonl (one row per episode), updates.jsonl, tensorboard/, checkpoints/, summary.json."""
-
-    def __init__(self, cfg: PPOConfig, resume: bool, overwrite: bool, facts: dict) -> None:
-        path = Path(cfg.output)
-        if resume:
-            if not (path / "checkpoints" / TRAINER_FILE).exists():
-                raise BadInputError("has no checkpoint to resume from", path)
-        else:
-            remove_path(check_output(path, overwrite))
-            (path / "checkpoints").mkdir(parents=True)
-            config = {**asdict(cfg), "hidden": list(cfg.hidden), "git_revision": git_revision(), **facts}
-            if cfg.algo == "four-worker":
-                config["worker_rewards"] = FOUR_WORKER_REWARDS
-            (path / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
-        self.path = path
-        from torch.utils.tensorboard import SummaryWriter
-
-        self.tensorboard = SummaryWriter(str(path / "tensorboard"))
-        self.episodes_file = (path / "metrics.jsonl").open("a")
-        self.updates_file = (path / "updates.jsonl").open("a")
-        self.wandb = None
-        if cfg.wandb:
-            import wandb
-
-            self.wandb = wandb.init(mode="offline", dir=str(path), project="mghdata", config=asdict(cfg),
-                                    name=path.name, resume="allow")
-
-    def log_episodes(self, episodes: list[dict], steps: int, first: int) -> None:
-        for i, ep in enumerate(episodes):
-            self.episodes_file.write(json.dumps({"episode": first + i, "steps": steps, **ep}) + "\n")
-        self.episodes_file.flush()
-
-    def log_update(self, row: dict) -> None:
-        self.updates_file.write(json.dumps(row) + "\n")
-        self.updates_file.flush()
-        for k, v in row.items():
-            if k not in ("steps", "update") and isinstance(v, (int, float)):
-                self.tensorboard.add_scalar(k, v, row["steps"])
-        if self.wandb is not None:
-            self.wandb.log(row, step=row["steps"])
-
-    def close(self) -> None:
-        self.episodes_file.close()
-        self.updates_file.close()
-        self.tensorboard.close()
-        if self.wandb is not None:
-            self.wandb.finish()
+def _tag(key: str, losses: set[str]) -> str:
+    """The TensorBoard tag of an update row's entry (CleanRL's groups)."""
+    if key.startswith("episode/"):
+        return f"charts/episodic_{key.removeprefix('episode/')}"
+    return f"losses/{key}" if key in losses else f"charts/{key}"
 
 
-def _save(run: _Run, model: TacticalActorCritic, optimiser: torch.optim.Optimizer, state: dict, cfg: PPOConfig,
+def _save(run: Run, model: TacticalActorCritic, optimiser: torch.optim.Optimizer, state: dict, cfg: PPOConfig,
           checkpoint: bool) -> None:
     facts = {"stage": "ppo", "algo": cfg.algo, "steps": state["steps"]}
     if checkpoint:
-        save_policy(run.path / "checkpoints" / f"step-{state['steps']:09d}.safetensors", model, **facts)
+        save_policy(run.checkpoints / f"step-{state['steps']:09d}.safetensors", model, **facts)
     save_policy(run.path / "policy.safetensors", model, **facts)
-    torch.save({"model": model.state_dict(), "optimiser": optimiser.state_dict(), **state},
-               run.path / "checkpoints" / TRAINER_FILE)
+    run.save_trainer({"model": model.state_dict(), "optimiser": optimiser.state_dict(), **state})
 
 
 def train(cfg: PPOConfig, overwrite: bool = False, resume: bool = False, progress: bool = True) -> Path:
-    """Train into ``cfg.output`` (or continue it with ``resume``); returns the run folder. Ctrl-C saves first."""
+    """Train into ``cfg.output`` (or continue it with ``resume``, to ``cfg.steps``); returns the run folder.
+    Ctrl-C saves first."""
     from rich.progress import Progress, TextColumn
 
+    if not resume:
+        check_output(cfg.output, overwrite)
+    device = torch_device(cfg.device)
     torch.set_num_threads(cfg.threads)
     probe = make_batch_env(cfg, 1)
     model, facts = initial_model(cfg, probe)
+    model.to(device)
     optimiser = make_optimiser(model, cfg)
-    state = {"steps": 0, "updates": 0, "episodes": 0}
-    if resume:
-        saved = torch.load(Path(cfg.output) / "checkpoints" / TRAINER_FILE, weights_only=True)
-        model.load_state_dict(saved["model"])
-        optimiser.load_state_dict(saved["optimiser"])
-        state = {k: int(saved[k]) for k in state}
-    run = _Run(cfg, resume, overwrite, facts)
-    n_agents = probe.policy_spec(cfg.hidden, cfg.std, cfg.learn_std, cfg.shared).n_agents
-    horizon = math.ceil(cfg.update_every / (cfg.num_envs * n_agents))
-    collectors = Collectors(partial(make_batch_env, cfg), cfg.num_envs, cfg.workers, model.spec,
-                            cfg.seed + state["updates"] * 7919, cfg.gamma, cfg.ray_address)
-    rng = np.random.default_rng([cfg.seed, state["updates"]])
-    recent: deque[dict] = deque(maxlen=cfg.smoothing)
-    started, steps_at_start = time.time(), state["steps"]
-    columns = (*COLUMNS, TextColumn("{task.fields[status]}"))
-    interrupted = False
-    try:
-        with Progress(*columns, disable=not progress) as bar:
-            task = bar.add_task(f"ppo {cfg.algo}", total=cfg.steps, completed=state["steps"], status="")
-            while state["steps"] < cfg.steps:
-                tick = time.time()
-                weights = {k: v.detach().numpy().copy() for k, v in model.state_dict().items()}
-                rollout, episodes = collectors.collect(weights, horizon)
-                collect_s = time.time() - tick
-                rollout.rewards *= cfg.reward_scale
-                adv, returns = gae(rollout, cfg.gamma, cfg.gae_lambda)
-                warming = state["updates"] < cfg.warmup_updates
-                stats = ppo_update(model, optimiser, rollout, adv, returns, cfg, rng, train_actor=not warming)
-                state["steps"] += rollout.steps
-                state["updates"] += 1
-                run.log_episodes(episodes, state["steps"], state["episodes"])
-                state["episodes"] += len(episodes)
-                recent.extend(episodes)
-                row = {"update": state["updates"], "steps": state["steps"], "critic_warmup": warming,
-                       "episodes": len(episodes), "collect_s": round(collect_s, 3),
-                       "update_s": round(time.time() - tick - collect_s, 3),
-                       "agent_steps_per_s": round(rollout.steps / (time.time() - tick), 1), **stats}
-                for key in ("return", "enemy_hit", "own_hit"):
-                    values = [e[key] for e in episodes if key in e]
-                    if values:
-                        row[f"episode/{key}"] = float(np.mean(values))
-                run.log_update(row)
-                if state["updates"] % cfg.checkpoint_every == 0:
-                    _save(run, model, optimiser, state, cfg, checkpoint=True)
-                bar.update(task, completed=min(state["steps"], cfg.steps), status=_status(recent))
-    except KeyboardInterrupt:
-        interrupted = True
-    finally:
-        collectors.close()
-    _save(run, model, optimiser, state, cfg, checkpoint=True)
-    wall = time.time() - started
-    summary = {"steps": state["steps"], "updates": state["updates"], "episodes": state["episodes"],
-               "wall_time_s": round(wall, 1), "agent_steps_per_s": round((state["steps"] - steps_at_start) / wall, 1),
-               "interrupted": interrupted, **_smoothed(recent), **facts}
-    (run.path / "summary.json").write_text(json.dumps(summary, indent=2))
-    run.close()
-    if interrupted:
-        raise KeyboardInterrupt
-    return run.path
+    extra = {"worker_rewards": FOUR_WORKER_REWARDS} if cfg.algo == "four-worker" else {}
+    run = Run(cfg, overwrite=overwrite, resume=resume, provenance={**facts, **extra},
+              inputs={"init": policy_file(cfg.init) if cfg.init else None})
+    with run:
+        state = {"steps": 0, "updates": 0, "episodes": 0}
+        if resume:
+            saved = run.load_trainer(device)
+            run.restore(saved, model=model, optimiser=optimiser)
+            state = {k: int(saved[k]) for k in state}
+        wandb = None
+        if cfg.wandb:
+            import wandb as wandb_module
+
+            wandb = wandb_module.init(mode="offline", dir=str(run.path), project="mghdata", config=asdict(cfg),
+                                      name=run.path.name, resume="allow")
+        n_agents = probe.policy_spec(cfg.hidden, cfg.std, cfg.learn_std, cfg.shared).n_agents
+        horizon = math.ceil(cfg.update_every / (cfg.num_envs * n_agents))
+        collectors = Collectors(partial(make_batch_env, cfg), cfg.num_envs, cfg.workers, model.spec,
+                                cfg.seed + state["updates"] * 7919, cfg.gamma, cfg.ray_address)
+        rng = np.random.default_rng([cfg.seed, state["updates"]])
+        recent: deque[dict] = deque(maxlen=cfg.smoothing)
+        started, steps_at_start = time.time(), state["steps"]
+        columns = (*COLUMNS, TextColumn("{task.fields[status]}"))
+        interrupted = False
+        try:
+            with Progress(*columns, disable=not progress) as bar:
+                task = bar.add_task(f"ppo {cfg.algo}", total=cfg.steps, completed=state["steps"], status="")
+                while state["steps"] < cfg.steps:
+                    tick = time.time()
+                    weights = {k: v.detach().cpu().numpy().copy() for k, v in model.state_dict().items()}
+                    rollout, episodes = collectors.collect(weights, horizon)
+                    collect_s = time.time() - tick
+                    rollout.rewards *= cfg.reward_scale
+                    adv, returns = gae(rollout, cfg.gamma, cfg.gae_lambda)
+                    warming = state["updates"] < cfg.warmup_updates
+                    stats = ppo_update(model, optimiser, rollout, adv, returns, cfg, rng, train_actor=not warming)
+                    state["steps"] += rollout.steps
+                    state["updates"] += 1
+                    for i, episode in enumerate(episodes):
+                        run.log({"episode": state["episodes"] + i, "steps": state["steps"], **episode})
+                    state["episodes"] += len(episodes)
+                    recent.extend(episodes)
+                    row = {"update": state["updates"], "steps": state["steps"], "critic_warmup": warming,
+                           "episodes": len(episodes), "collect_s": round(collect_s, 3),
+                           "update_s": round(time.time() - tick - collect_s, 3),
+                           "agent_steps_per_s": round(rollout.steps / (time.time() - tick), 1), **stats}
+                    for key in ("return", "enemy_hit", "own_hit"):
+                        values = [e[key] for e in episodes if key in e]
+                        if values:
+                            row[f"episode/{key}"] = float(np.mean(values))
+                    run.log(row, "updates")
+                    run.scalars(state["steps"], {_tag(k, set(stats)): v for k, v in row.items()
+                                                 if k not in ("steps", "update") and isinstance(v, int | float)})
+                    if wandb is not None:
+                        wandb.log(row, step=row["steps"])
+                    if state["updates"] % cfg.checkpoint_every == 0:
+                        _save(run, model, optimiser, state, cfg, checkpoint=True)
+                    bar.update(task, completed=min(state["steps"], cfg.steps), status=_status(recent))
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            collectors.close()
+        _save(run, model, optimiser, state, cfg, checkpoint=True)
+        wall = time.time() - started
+        run.finish({"steps": state["steps"], "updates": state["updates"], "episodes": state["episodes"],
+                    "wall_time_s": round(wall, 1),
+                    "agent_steps_per_s": round((state["steps"] - steps_at_start) / wall, 1),
+                    "interrupted": interrupted, **_smoothed(recent), **facts})
+        if wandb is not None:
+            wandb.finish()
+        if interrupted:
+            raise KeyboardInterrupt
+        return run.path
 
 
 def _smoothed(recent: deque[dict]) -> dict:
@@ -387,14 +367,3 @@ def _status(recent: deque[dict]) -> str:
     if "final_enemy_hit" in s:
         return f"enemy-hit {s['final_enemy_hit']:.0f} own-hit {s['final_own_hit']:.0f}"
     return f"return {s['final_return']:.1f}" if s else ""
-
-
-def resume_config(run: str | Path, steps: int | None = None) -> PPOConfig:
-    """The config a run was started with (``steps`` raised to continue further)."""
-    path = Path(run) / "config.yaml"
-    if not path.exists():
-        raise BadInputError("is not a PPO run folder (no config.yaml)", run)
-    saved = yaml.safe_load(path.read_text())
-    cfg = PPOConfig(**{k: saved[k] for k in PPOConfig.__dataclass_fields__ if k in saved})
-    return replace(cfg, steps=steps) if steps else cfg
-

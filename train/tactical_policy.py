@@ -21,7 +21,6 @@ another (:func:`transfer_state` matches inputs and outputs by name).
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -32,6 +31,7 @@ from torch import nn
 
 from mghdata.errors import BadInputError
 from mghdata.tactical.actions import TacticalLayout
+from train.checkpoint import load_sidecar, load_state, load_weights, save_weights
 from train.nets import mlp
 
 FORMAT_VERSION = 1
@@ -39,6 +39,8 @@ ALGOS = ("hybrid", "four-worker")
 WORKERS = ("manoeuvre", "self-sensor", "fire-sensor", "message")
 """The four workers of §4.3, in head order."""
 POLICY_FILE = "policy.safetensors"
+KIND = "tactical_actor_critic"
+"""The ``kind`` of a tactical policy's sidecar."""
 
 
 @dataclass(frozen=True)
@@ -219,14 +221,8 @@ class TacticalActorCritic(nn.Module):
 
 def save_policy(path: str | Path, model: TacticalActorCritic, **facts: object) -> Path:
     """Weights to ``path`` (safetensors), the spec and ``facts`` to the JSON sidecar beside it."""
-    from safetensors.torch import save_file
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(path))
-    sidecar = {"format_version": FORMAT_VERSION, "kind": "tactical_actor_critic", "spec": model.spec.to_json(), **facts}
-    path.with_suffix(".json").write_text(json.dumps(sidecar, indent=2))
-    return path
+    return save_weights(path, model.state_dict(), {"format_version": FORMAT_VERSION, "kind": KIND,
+                                                   "spec": model.spec.to_json(), **facts})
 
 
 def policy_file(run: str | Path) -> Path:
@@ -242,24 +238,14 @@ def policy_file(run: str | Path) -> Path:
 
 def load_policy(run: str | Path) -> tuple[TacticalActorCritic, dict]:
     """A saved actor-critic and its sidecar; a damaged or foreign file is a one-line error."""
-    from safetensors import SafetensorError
-    from safetensors.torch import load_file
-
     path = policy_file(run)
-    sidecar = path.with_suffix(".json")
+    meta = load_sidecar(path, "policy", kinds=(KIND,), format_version=FORMAT_VERSION)
     try:
-        meta = json.loads(sidecar.read_text())
-        if meta.get("kind") != "tactical_actor_critic":
-            raise KeyError("kind")
         model = TacticalActorCritic(PolicySpec.from_json(meta["spec"]))
-    except FileNotFoundError:
-        raise BadInputError("policy has no JSON sidecar beside it", sidecar) from None
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError):
-        raise BadInputError("sidecar is damaged or not an mghdata tactical policy", sidecar) from None
-    try:
-        model.load_state_dict(load_file(str(path)))
-    except (SafetensorError, RuntimeError, OSError) as exc:
-        raise BadInputError(f"cannot load policy weights ({str(exc).splitlines()[0]})", path) from None
+    except (KeyError, TypeError, ValueError) as exc:
+        raise BadInputError(f"sidecar is damaged or not an mghdata policy ({exc.__class__.__name__})",
+                            path.with_suffix(".json")) from None
+    load_state(model, load_weights(path, "policy"), path, "policy")
     return model, meta
 
 

@@ -6,8 +6,7 @@ layer (``ConditionedConv``) and again at the 4x4 bottleneck, so every layer sees
 action. Its output is a flow field that warps the current frame plus a residual for what
 the warp brings in from outside the frame: the camera moving through a textured room
 makes the next frame mostly the current one, moved, and a warp keeps its edges sharp
-where synthesising pixels blurs them (on 2K samples, 4 epochs: homography error 0.64
-against 0.84 for synthesised pixels). The warp is the camera's own motion, a rigid
+where synthesising pixels blurs them. The warp is the camera's own motion, a rigid
 camera's rotation and translation whose parallax a per-pixel inverse depth read off the
 frame scales, as a pinhole camera sees it, plus a free flow of at most half a pixel on
 top. The motion itself comes from the condition alone (the airframe's state and commands
@@ -15,9 +14,7 @@ decide it); only the depth needs the frame. Training regresses it on the logged 
 optical flow (``train/motion.py``). The state head predicts the change of state.
 ``D(s_t, a_t, s_t+1)`` sees both frames, both states and the action, with spectral
 normalisation on every layer (the paper's Figure 1). About 1.05 M generator and 0.1 M
-discriminator parameters, and no convolution at full resolution: ~190 GAN training
-samples/s on two CPU cores in float32, ~280 in bfloat16 (the default where the CPU has
-it, see ``train/gan.py``).
+discriminator parameters, and no convolution at full resolution, so it trains on a CPU.
 
 A :class:`WorldModel` bundles the generator with its normaliser statistics and
 labels what it predicts with the same detector and success rule as the logs.
@@ -25,7 +22,6 @@ labels what it predicts with the same detector and success rule as the logs.
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -37,12 +33,15 @@ from torch.nn.utils import spectral_norm
 
 from mghdata.errors import BadInputError
 from mghdata.quadroom.target import TargetDetector, goal_reached
+from train.checkpoint import load_sidecar, load_state, load_weights, save_weights
 
 FORMAT_VERSION = 6
 """6: a rigid camera (rotation, translation, learned focal lengths), a bounded free flow and the residual only
 outside the frame (5: a free homography and translation read off the condition alone; 4: off the bottleneck too;
 3: a free parallax flow instead of the inverse depth; 2: one first-layer convolution of frames and condition;
 1: no homography head)."""
+WHAT = "world-model"
+"""What checkpoint errors call it."""
 
 
 @dataclass(frozen=True)
@@ -165,11 +164,9 @@ class Generator(nn.Module):
         # The camera's own motion: a rigid camera's rotation (3) and translation (3), whose parallax the
         # inverse depth scales (``rigid_camera_motion``, ``_camera_motion``). It is read off the condition
         # alone: the airframe's motion over a step follows from its velocity, acceleration (hence tilt)
-        # and commands (bench/bench_camera_motion.py: to ~0.12 px on held-out flights), and only the depth
-        # needs the frame. Given the frame's features as well the head fits the training pairs' motions
-        # instead (8K samples, 20 epochs, MSE model: 0.195 -> 0.187, and 0.159 with the previous action).
-        # Six numbers, not a free homography's eight and a translation: with the bounded free flow, the
-        # GAN's homography error 0.159 -> 0.153 on the same held-out pairs. It starts as "nothing moves".
+        # and commands (bench/bench_camera_motion.py), and only the depth needs the frame; given the frame's
+        # features as well the head fits the training pairs' motions instead. Six numbers, not a free
+        # homography's eight and a translation. It starts as "nothing moves".
         self.camera_head = nn.Sequential(nn.Linear(c, 128), nn.ReLU(), nn.Linear(128, 128), nn.ReLU(),
                                          nn.Linear(128, 6))
         nn.init.zeros_(self.camera_head[-1].weight)
@@ -225,8 +222,7 @@ class Generator(nn.Module):
             flow = (grid - identity).permute(0, 3, 1, 2)
             warped = F.grid_sample(image, grid, mode="bilinear", padding_mode="border", align_corners=False)
             # The residual paints only what the warp brings in from outside the frame: inside, its
-            # corrections (pixel-loss blur) move SIFT's keypoints (the 8K GAN warped by the pair's own
-            # optical flow: homography error 0.069, with its residual on top 0.103).
+            # corrections (pixel-loss blur) move SIFT's keypoints.
             residual = residual.float() * (grid.detach().abs() > 1).any(-1)[:, None]
             next_image = torch.clamp(warped + residual, -1.0, 1.0)
             next_state = state + self.state_head(summary)
@@ -358,46 +354,25 @@ class WorldModel:
     # -- checkpoints: weights as safetensors, everything else in a JSON sidecar --------------------
 
     def save(self, path: str | Path, extra: dict | None = None) -> None:
-        from safetensors.torch import save_file
-
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        save_file({k: v.contiguous() for k, v in self.generator.state_dict().items()}, str(path))
-        sidecar = {"format_version": FORMAT_VERSION, "kind": self.kind, "architecture": asdict(self.arch),
-                   "state_mean": self.normaliser.mean.tolist(), "state_std": self.normaliser.std.tolist(),
-                   **(extra or {})}
-        path.with_suffix(".json").write_text(json.dumps(sidecar, indent=2))
+        save_weights(path, self.generator.state_dict(),
+                     {"format_version": FORMAT_VERSION, "kind": self.kind, "architecture": asdict(self.arch),
+                      "state_mean": self.normaliser.mean.tolist(), "state_std": self.normaliser.std.tolist(),
+                      **(extra or {})})
 
     @classmethod
     def load(cls, path: str | Path, device: str = "cpu") -> WorldModel:
-        """Load ``path`` (a ``.safetensors`` file or a run folder); damage is a clear error."""
-        from safetensors import SafetensorError
-        from safetensors.torch import load_file
-
+        """Load ``path`` (a ``.safetensors`` file or a run folder); damage is a one-line error."""
         path = Path(path)
         if path.is_dir():
             path = path / "checkpoints" / "generator.safetensors"
-        sidecar_path = path.with_suffix(".json")
-        if not path.exists() or not sidecar_path.exists():
-            raise BadInputError("no world-model checkpoint (expected generator.safetensors and its .json)", path)
+        sidecar = load_sidecar(path, WHAT, kinds=("gan", "mse"), format_version=FORMAT_VERSION)
         try:
-            sidecar = json.loads(sidecar_path.read_text())
-            if sidecar.get("format_version") != FORMAT_VERSION:
-                raise BadInputError(f"is a world model of format {sidecar.get('format_version')}; this version of "
-                                    f"mghdata reads format {FORMAT_VERSION} (retrain it with `train gan`)",
-                                    sidecar_path)
             arch = Architecture(**sidecar["architecture"])
             normaliser = Normaliser(np.asarray(sidecar["state_mean"], np.float32),
                                     np.asarray(sidecar["state_std"], np.float32))
         except (ValueError, KeyError, TypeError) as exc:
-            reason = f"{exc.__class__.__name__}: {exc}"
-            raise BadInputError(f"corrupt checkpoint sidecar ({reason})", sidecar_path) from None
+            raise BadInputError(f"sidecar is damaged or not an mghdata {WHAT} ({exc.__class__.__name__}: {exc})",
+                                path.with_suffix(".json")) from None
         generator = Generator(arch)
-        try:
-            weights = load_file(str(path))
-            generator.load_state_dict(weights)
-        except (SafetensorError, OSError, RuntimeError) as exc:
-            reason = str(exc).splitlines()[0][:160]
-            reason = f"{exc.__class__.__name__}: {reason}"
-            raise BadInputError(f"corrupt or mismatched checkpoint ({reason})", path) from None
+        load_state(generator, load_weights(path, WHAT), path, WHAT)
         return cls(generator, normaliser, sidecar.get("kind", "gan"), device)

@@ -176,7 +176,7 @@ def stage_command(cls: type, flags: list[Flag], run: Callable[..., None], doc: s
         if resume:
             if config is not None:
                 raise BadArgumentError("--resume continues a run with its own config.yaml; drop --config")
-            cfg = saved_config(cls, output, **values, **extra)  # e.g. `train adqn --resume` of an a2c run: refused
+            cfg = saved_config(cls, output, **{**values, **extra})  # e.g. `train adqn --resume` of an a2c run: refused
         else:
             cfg = build_config(cls, config, values, output=str(output), **extra)
         run(cfg, overwrite=overwrite, resume=resume)
