@@ -209,11 +209,11 @@ def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progres
     with Run(cfg, overwrite=overwrite, resume=resume, inputs={"dataset": cfg.dataset},
              provenance={"architecture": asdict(arch), "train_transitions": int(len(train_rows)),
                          "val_transitions": int(len(val_rows))}) as run:
-        start_epoch = 0
+        start_epoch, row = 0, {}
         if resume:
             state = run.load_trainer(device)
             run.restore(state, generator=G, discriminator=D, opt_g=opt_g, opt_d=opt_d)
-            start_epoch = int(state.get("epoch", 0))
+            start_epoch, row = int(state.get("epoch", 0)), dict(state.get("metrics", {}))
             rng = np.random.default_rng([cfg.seed, start_epoch])
         sidecar_facts = {k: v for k, v in run.provenance.items() if k != "architecture"}
         batches = _Batches(data, normaliser, device, flow=cfg.flow_weight > 0)
@@ -222,7 +222,6 @@ def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progres
         model = WorldModel(G, normaliser, cfg.model, device)
         columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                    TextColumn("{task.fields[status]}"))
-        row: dict = {}
         with Progress(*columns, disable=not progress) as bar:
             task = bar.add_task(f"training {cfg.model}", total=cfg.epochs * steps_per_epoch,
                                 completed=step, status="")
@@ -252,7 +251,8 @@ def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progres
                                    "charts/samples_per_s": row["samples_per_s"], "charts/learning_rate": row["lr"]})
                 model.save(run.checkpoints / "generator.safetensors", {"epoch": epoch + 1, **sidecar_facts})
                 run.save_trainer({"generator": G.state_dict(), "discriminator": D.state_dict(),
-                                  "opt_g": opt_g.state_dict(), "opt_d": opt_d.state_dict(), "epoch": epoch + 1})
+                                  "opt_g": opt_g.state_dict(), "opt_d": opt_d.state_dict(), "epoch": epoch + 1,
+                                  "metrics": row})
         return run.finish({"model": cfg.model, "epochs": cfg.epochs, "steps": step,
                            "wall_time_s": round(time.time() - run.started, 1),
                            **{k: v for k, v in row.items() if k.startswith("val_")}})

@@ -326,7 +326,8 @@ def train(cfg: PPOConfig, overwrite: bool = False, resume: bool = False, progres
                         if values:
                             row[f"episode/{key}"] = float(np.mean(values))
                     run.log(row, "updates")
-                    run.scalars(state["steps"], {_tag(k, set(stats)): v for k, v in row.items()
+                    losses = set(stats) - {"minibatch_updates"}
+                    run.scalars(state["steps"], {_tag(k, losses): v for k, v in row.items()
                                                  if k not in ("steps", "update") and isinstance(v, int | float)})
                     if wandb is not None:
                         wandb.log(row, step=row["steps"])
