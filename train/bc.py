@@ -191,6 +191,7 @@ def train(cfg: BCConfig, overwrite: bool = False, resume: bool = False, progress
                 float(state["wall_time_s"])
             rng.bit_generator.state = state["rng"]
             torch.set_rng_state(state["torch_rng"].cpu())
+            run.rewind("epoch", start, step=start + 1)
         with episode_progress(cfg.epochs, "behaviour cloning", progress) as advance:
             advance(start)
             for epoch in range(start + 1, cfg.epochs + 1):

@@ -11,7 +11,6 @@ sanity check).
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,13 +18,12 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch
-import yaml
 from torch import nn
 
 from mghdata.errors import BadArgumentError, BadInputError
 from train.checkpoint import load_sidecar, load_state, load_weights, save_weights
 from train.nets import mlp
-from train.run import Run, config_dict, torch_device
+from train.run import Run, torch_device
 
 ALGOS = ("a2c", "a3c", "adqn")
 TEST_TRACE_SEED = 2020
@@ -292,10 +290,12 @@ class EpisodeLog:
         except (KeyError, TypeError, ValueError):
             raise self.unfit("episode counters") from None
         self.restore(state, **parts)
-        self._rewind()
-        # the config it now goes on with (--steps may have raised the episodes), its provenance kept
-        (self.path / "config.yaml").write_text(yaml.safe_dump(
-            {**config_dict(self.cfg), "provenance": self.run.provenance}, sort_keys=False))
+        self.run.rewind("episode", self.episodes, step=self.episodes + 1)
+        for path in self.run.checkpoints.glob("episode-*.safetensors"):  # policies saved after it
+            number = path.stem.removeprefix("episode-")
+            if number.isdigit() and int(number) > self.episodes:
+                path.unlink()
+                path.with_suffix(".json").unlink(missing_ok=True)
         return state
 
     def restore(self, state: dict, **parts: nn.Module | torch.optim.Optimizer | np.random.Generator) -> None:
@@ -312,34 +312,6 @@ class EpisodeLog:
         """The one-line error for a trainer checkpoint whose ``key`` is missing or does not fit this config."""
         return BadInputError(f"cannot be resumed: its trainer checkpoint's {key} is missing or does not fit this "
                              f"config{f' ({detail})' if detail else ''}", self.run.trainer_path)
-
-    def _rewind(self) -> None:
-        metrics, kept = self.path / "metrics.jsonl", []
-        for line in metrics.read_text().splitlines() if metrics.exists() else []:
-            try:
-                if json.loads(line)["episode"] > self.episodes:
-                    break
-            except (ValueError, KeyError, TypeError):
-                break  # a row cut short by the stop
-            kept.append(line + "\n")
-        metrics.write_text("".join(kept))
-        for path in self.run.checkpoints.glob("episode-*.safetensors"):
-            number = path.stem.removeprefix("episode-")
-            if number.isdigit() and int(number) > self.episodes:
-                path.unlink()
-                path.with_suffix(".json").unlink(missing_ok=True)
-        (self.path / "summary.json").unlink(missing_ok=True)  # its presence marks a finished run
-        from torch.utils.tensorboard import SummaryWriter
-
-        # Reopened hiding the points past the checkpoint. TensorBoard reads event files in name order, the name
-        # starting with the second it was made: the new file must start in a later second than the old ones.
-        board = self.path / "tensorboard"
-        newest = max((int(f.name.split(".")[3]) for f in board.glob("events.out.tfevents.*")
-                      if f.name.split(".")[3].isdigit()), default=0)
-        while time.time() < newest + 1:
-            time.sleep(0.05)
-        self.run.tensorboard.close()
-        self.run.tensorboard = SummaryWriter(str(board), purge_step=self.episodes + 1)
 
     def finish(self, wall_time_s: float | None = None, **summary: object) -> Path:
         """Write summary.json; ``wall_time_s`` (this session's) defaults to the time since the folder was opened,

@@ -215,6 +215,7 @@ def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progres
             run.restore(state, generator=G, discriminator=D, opt_g=opt_g, opt_d=opt_d)
             start_epoch, row = int(state.get("epoch", 0)), dict(state.get("metrics", {}))
             rng = np.random.default_rng([cfg.seed, start_epoch])
+            run.rewind("epoch", start_epoch, step=start_epoch * (len(train_rows) // cfg.batch_size) + 1)
         sidecar_facts = {k: v for k, v in run.provenance.items() if k != "architecture"}
         batches = _Batches(data, normaliser, device, flow=cfg.flow_weight > 0)
         steps_per_epoch = len(train_rows) // cfg.batch_size

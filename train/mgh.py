@@ -237,7 +237,7 @@ def load_inputs(cfg: MghConfig) -> tuple[Transitions, WorldModel | None, OnlineG
 
 def open_run(cfg: MghConfig, data: Transitions, overwrite: bool, resume: bool) -> Run:
     """A fresh run folder with the inputs' provenance, or the one to resume: same settings (but
-    :data:`RESUMABLE`) and the same dataset; its config.yaml then records the new budget."""
+    :data:`RESUMABLE`) and the same dataset."""
     if not resume:
         facts: dict = {"dataset_transitions": len(data)}
         if cfg.uses_model:
@@ -255,7 +255,6 @@ def open_run(cfg: MghConfig, data: Transitions, overwrite: bool, resume: bool) -
     if input_hash(cfg.dataset) != provenance.get("dataset_hash"):
         run.close()
         raise BadInputError("is not the dataset the run was started on (its content hash differs)", cfg.dataset)
-    (run.path / "config.yaml").write_text(yaml.safe_dump({**settings, "provenance": provenance}, sort_keys=False))
     return run
 
 
@@ -457,22 +456,8 @@ def restore(cfg: MghConfig, run: Run, data: Transitions, model: WorldModel | Non
         run.close()
         raise BadInputError(f"cannot be resumed: its trainer checkpoint does not fit these settings "
                             f"({(str(exc).splitlines() or [type(exc).__name__])[0][:160]})", run.trainer_path) from None
-    _rewind(run, state)
+    run.rewind("episode", state.episode, ("metrics", "evals"), step=state.real + 1)
     return state
-
-
-def _rewind(run: Run, state: MghState) -> None:
-    """metrics.jsonl and evals.jsonl as they were at the checkpoint."""
-    metrics = run.path / "metrics.jsonl"
-    kept = []
-    for line in metrics.read_text().splitlines() if metrics.exists() else []:
-        try:
-            if json.loads(line)["episode"] <= state.episode:
-                kept.append(line + "\n")
-        except (json.JSONDecodeError, KeyError, TypeError):
-            pass  # a row cut short by a crash
-    metrics.write_text("".join(kept))
-    (run.path / "evals.jsonl").write_text("".join(json.dumps(e) + "\n" for e in state.evals))
 
 
 # --- the loop's parts ----------------------------------------------------------------------------------------

@@ -284,6 +284,7 @@ def train(cfg: PPOConfig, overwrite: bool = False, resume: bool = False, progres
             saved = run.load_trainer(device)
             run.restore(saved, model=model, optimiser=optimiser)
             state = {k: int(saved[k]) for k in state}
+            run.rewind("steps", state["steps"], ("metrics", "updates"), step=state["steps"] + 1)
         wandb = None
         if cfg.wandb:
             import wandb as wandb_module

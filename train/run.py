@@ -48,11 +48,19 @@ class Run:
             self.provenance = facts
             (self.path / "config.yaml").write_text(yaml.safe_dump({**config_dict(cfg), "provenance": facts},
                                                                   sort_keys=False))
-        from torch.utils.tensorboard import SummaryWriter
-
-        self.tensorboard = SummaryWriter(str(self.path / "tensorboard"))
+        self.cfg = cfg
+        self._tensorboard: Any = None  # opened on the first scalar, so a resumed run can hide points first
+        self._purge_step: int | None = None
         self._streams: dict[str, Any] = {}
         self.started = time.time()
+
+    @property
+    def tensorboard(self) -> Any:
+        if self._tensorboard is None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._tensorboard = SummaryWriter(str(self.path / "tensorboard"), purge_step=self._purge_step)
+        return self._tensorboard
 
     @property
     def checkpoints(self) -> Path:
@@ -94,6 +102,36 @@ class Run:
             raise BadInputError(f"cannot be resumed with this configuration (its checkpoint: {reason})",
                                 self.path) from None
 
+    def rewind(self, key: str, last: int, streams: tuple[str, ...] = ("metrics",), step: int | None = None) -> None:
+        """Back to the trainer checkpoint a resumed run goes on from: rows of each ``streams`` file whose ``key`` is
+        past ``last`` (written by a run stopped before its next checkpoint) and a row cut short are dropped, the
+        TensorBoard points from ``step`` on are hidden, ``summary.json`` (the mark of a finished run) goes, and
+        ``config.yaml`` records the config it now goes on with (``--steps`` may have raised the budget). Called
+        once the checkpoint is loaded, so a refused resume changes nothing."""
+        for stream in streams:
+            path, kept = self.path / f"{stream}.jsonl", []
+            for line in path.read_text().splitlines() if path.exists() else []:
+                try:
+                    if json.loads(line)[key] <= last:
+                        kept.append(line + "\n")
+                except (ValueError, KeyError, TypeError):
+                    pass  # a row cut short by the stop
+            path.write_text("".join(kept))
+        (self.path / "summary.json").unlink(missing_ok=True)
+        (self.path / "config.yaml").write_text(yaml.safe_dump({**config_dict(self.cfg), "provenance": self.provenance},
+                                                              sort_keys=False))
+        if step is not None:
+            if self._tensorboard is not None:
+                self._tensorboard.close()
+                self._tensorboard = None
+            # TensorBoard reads event files in name order, a name starting with the second it was made: the new
+            # file, which hides the points from ``step`` on, must start in a later second than the old ones.
+            newest = max((int(f.name.split(".")[3]) for f in (self.path / "tensorboard").glob("events.out.tfevents.*")
+                          if f.name.split(".")[3].isdigit()), default=0)
+            while time.time() < newest + 1:
+                time.sleep(0.05)
+            self._purge_step = step
+
     def finish(self, summary: dict) -> Path:
         """Write ``summary.json`` (the run's headline figures; its presence marks the run finished) and close."""
         (self.path / "summary.json").write_text(json.dumps(summary, indent=2, default=_plain))
@@ -104,7 +142,9 @@ class Run:
         for stream in self._streams.values():
             stream.close()
         self._streams.clear()
-        self.tensorboard.close()
+        if self._tensorboard is not None:
+            self._tensorboard.close()
+            self._tensorboard = None
 
     def __enter__(self) -> Run:
         return self
