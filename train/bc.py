@@ -36,10 +36,12 @@ _REQUIRED = ("observation.state", "action", "action.tactical", "action.mask", "l
 @dataclass(kw_only=True)
 class BCConfig:
     dataset: str
+    """LeRobot dataset converted from a tactical log (the rule-based F-16s)."""
     output: str
     heads: str = "four-worker"
     """``four-worker`` (one head per tactical group, as the paper clones) or ``hybrid`` (one tactical head)."""
     epochs: int = 30
+    """Passes over the training engagements."""
     batch_size: int = 512
     lr: float = 1e-3
     hidden: tuple[int, ...] = (64, 64)
@@ -47,6 +49,7 @@ class BCConfig:
     val_fraction: float = 0.1
     """Engagements held out for validation."""
     seed: int = 0
+    """Seeds numpy and torch: the same seed trains the same run on the same machine."""
     device: str = "cpu"
     """cpu, cuda or auto (the network is a small MLP: the CPU is usually as fast)."""
     threads: int = 2

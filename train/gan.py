@@ -55,6 +55,7 @@ class GanConfig:
     epochs: int = 20
     """Passes over the training transitions (the unit of --steps for this stage)."""
     batch_size: int = 64
+    """Transitions per minibatch."""
     lr: float = 2e-4
     decay_after: float = 0.5
     """Fraction of the run after which the learning rate falls linearly to zero at its end (pix2pix's
@@ -81,6 +82,7 @@ class GanConfig:
     """Episodes held out for the fidelity figures."""
     eval_pairs: int = 256
     seed: int = 0
+    """Seeds numpy and torch: the same seed trains the same run on the same machine."""
     device: str = "auto"
     """auto (CUDA where present), cpu or cuda."""
     threads: int = 2

@@ -63,9 +63,11 @@ class PPOConfig:
     steps: int = 200_000
     """Agent-steps to train for (the x-axis of every curve)."""
     num_envs: int = 16
+    """Scenarios played at once, all workers together."""
     workers: int = 1
     """Ray actors collecting rollouts (1: in this process, no Ray)."""
     ray_address: str | None = None
+    """Join this Ray cluster (e.g. auto) instead of starting one."""
     update_every: int = 4000
     """Agent-steps per update (paper: 4000)."""
     epochs: int = 50
@@ -101,6 +103,7 @@ class PPOConfig:
     checkpoint_every: int = 10
     """Updates between checkpoints."""
     seed: int = 0
+    """Seeds numpy and torch: the same seed trains the same run on the same machine."""
     device: str = "cpu"
     """Where the updates run: cpu, cuda or auto (rollouts are always played on the CPU; the networks are small)."""
     threads: int = 2
