@@ -53,7 +53,15 @@ def test_train_help_shows_the_dataclass_defaults_and_the_shared_flags(capsys: py
         for flag in ("--steps", "--seed", "--device", "--config", "--resume", "--overwrite", "--output"):
             assert flag in out, (stage, flag)
     _, out, _ = run(capsys, "train", "gan", "--help")
-    assert f"[default: {GanConfig.__dataclass_fields__['batch_size'].default}]" in " ".join(out.split())
+    words = " ".join(out.replace("│", " ").split())  # the help's text without rich's box and line breaks
+    assert f"(default: {GanConfig.__dataclass_fields__['batch_size'].default})" in words
+
+
+def test_the_train_group_lists_exactly_the_stages_it_loads_on_demand() -> None:
+    from mghdata.cli.app import TRAIN_STAGES
+    from mghdata.cli.train import stages
+
+    assert sorted(c.name for c in stages.registered_commands) == sorted(TRAIN_STAGES)
 
 
 def test_an_unknown_config_key_is_one_line_naming_it(capsys: pytest.CaptureFixture, tmp_path: Path) -> None:

@@ -16,7 +16,7 @@ import sys
 import click
 import typer
 
-from mghdata.cli import dataset, record, sim, train  # noqa: F401  (each registers its commands)
+from mghdata.cli import dataset, record, sim  # noqa: F401  (each registers its commands; train on demand)
 from mghdata.cli import eval as eval_commands  # noqa: F401
 from mghdata.cli.app import app
 from mghdata.errors import MghdataError

@@ -6,15 +6,32 @@ import json
 from pathlib import Path
 from typing import Annotated
 
+import click
 import typer
+from typer.core import TyperGroup
 
 from mghdata.errors import BadArgumentError
+
+TRAIN_STAGES = ("gan", "ddpg", "a2c", "a3c", "adqn", "bc", "ppo")
+
+
+class TrainStages(TyperGroup):
+    """``mghdata train``'s sub-commands, built from the stages' configs only when a train command is asked for:
+    the stages import torch, which other commands (``info``, ``convert``) need not wait for."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return list(TRAIN_STAGES)
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        from mghdata.cli.train import stages
+
+        return typer.main.get_group(stages).get_command(ctx, name)
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode="markdown",
                   help="Offline-data-first toolkit for drone RL: record flights to MCAP, convert to LeRobot, "
                        "and work with the datasets.\n\nExample: `mghdata demo`")
 dataset_app = typer.Typer(no_args_is_help=True, help="Operations on LeRobot datasets and MCAP flight logs.")
-train_app = typer.Typer(no_args_is_help=True, help="Train stages; each writes a run folder.")
+train_app = typer.Typer(cls=TrainStages, no_args_is_help=True, help="Train stages; each writes a run folder.")
 eval_app = typer.Typer(no_args_is_help=True, help="Evaluations; each writes report.html, metrics.json and PNGs.")
 sim_app = typer.Typer(no_args_is_help=True, help="Run a simulator directly and watch it.")
 emulate_app = typer.Typer(no_args_is_help=True, help="A real vehicle's wire protocol on this machine, flown by the "

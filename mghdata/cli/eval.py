@@ -46,7 +46,7 @@ def eval_study(
     seeds: Annotated[int, typer.Option(help="Seeds per setting.")] = 3,
     real_samples: Annotated[int, typer.Option(help="Real samples each run flies.")] = 10_000,
     work: Annotated[Path | None, typer.Option(help="Folder with data-N / gan-N (e.g. an `eval homography "
-                                                   "--study` work folder) to reuse [default: OUTPUT/work].")] = None,
+                                                   "--study` work folder) to reuse (default: OUTPUT/work).")] = None,
     jobs: Annotated[int, typer.Option(help="Runs at once (one process each).")] = 2,
     gan_epochs: Annotated[int, typer.Option(help="Epochs of each world model made here (as `train gan --steps`).")]
     = 20,

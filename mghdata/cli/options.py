@@ -76,7 +76,7 @@ def _help(doc: str, default: Any) -> str:
     if default is MISSING:
         return doc
     shown = "none" if default is None else ("yes" if default is True else "no" if default is False else default)
-    return f"{doc} [default: {shown}]".strip()
+    return f"{doc} (default: {shown})".strip()  # parentheses: rich reads [brackets] as markup
 
 
 def _option(flag: Flag, f: Field, hint: Any, doc: str) -> inspect.Parameter:
@@ -85,7 +85,8 @@ def _option(flag: Flag, f: Field, hint: Any, doc: str) -> inspect.Parameter:
         names = flag.names or (f"--{f.name.replace('_', '-')}/--no-{f.name.replace('_', '-')}",)
     else:
         names = flag.names or (f"--{f.name.replace('_', '-')}",)
-    text = f"{doc} [required, except with --resume]" if flag.required else _help(doc, _default(f))
+    doc = doc.replace("``", "`")  # the docstrings' reStructuredText code, as the help's Markdown
+    text = f"{doc} (required, except with --resume)" if flag.required else _help(doc, _default(f))
     option = typer.Option(*names, help=text, show_default=False)
     return inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=None,
                              annotation=Annotated[kind | None, option])

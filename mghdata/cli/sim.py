@@ -21,8 +21,8 @@ def sim_tactical(
                                             "policy:RUN (a `train bc`/`train ppo` run).")] = "rules",
     seed: Annotated[int | None, typer.Option(help="Seed: the same seed flies the same episode.")] = None,
     random_start: Annotated[bool, typer.Option("--random-start", help="Randomise the start.")] = False,
-    max_steps: Annotated[int | None, typer.Option(help="Episode horizon in 1 s steps [default: the "
-                                                       "scenario's, 250].")] = None,
+    max_steps: Annotated[int | None, typer.Option(help="Episode horizon in 1 s steps (default: the "
+                                                       "scenario's, 250).")] = None,
     render: Annotated[Path | None, typer.Option(help="Write a self-contained HTML replay (animated top-down "
                                                      "view, event list) here.")] = None,
     from_log: Annotated[Path | None, typer.Option(help="Replay an episode of this tactical log instead of "

@@ -9,7 +9,6 @@ from pathlib import Path
 
 import typer
 
-from mghdata.cli.app import train_app
 from mghdata.cli.options import Flag, stage_command
 from train.bc import BCConfig
 from train.discrete import RLConfig
@@ -18,6 +17,8 @@ from train.mgh import MghConfig
 from train.ppo import PPOConfig
 
 SHARED = [Flag("seed"), Flag("device")]
+stages = typer.Typer()
+"""The commands ``mghdata train`` lists (:class:`mghdata.cli.app.TrainStages` loads this module on demand)."""
 
 
 def _summary(run: Path) -> dict:
@@ -77,13 +78,13 @@ def _ppo(cfg: PPOConfig, overwrite: bool, resume: bool) -> None:
                f"last {cfg.smoothing} episodes: {figures}")
 
 
-train_app.command("gan")(stage_command(
+stages.command("gan")(stage_command(
     GanConfig, [Flag("dataset", required=True), Flag("model"), Flag("epochs", ("--steps",)), Flag("batch_size"),
                 Flag("previous_action"), *SHARED], _gan,
     "Fit the conditional-GAN world model (or the MSE baseline) on logged transitions; `--steps` counts epochs.\n\n"
     "Example: `mghdata train gan --dataset datasets/room-8k -o runs/gan-8k`"))
 
-train_app.command("ddpg")(stage_command(
+stages.command("ddpg")(stage_command(
     MghConfig, [Flag("dataset", required=True), Flag("variant"), Flag("world_model"),
                 Flag("real_samples", ("--real-samples", "--steps")), Flag("offline", ("--offline/--online",)),
                 Flag("horizon"), Flag("eval_every"), Flag("eval_episodes"), *SHARED], _ddpg,
@@ -102,7 +103,7 @@ _DISCRETE = {
              "network (eq. 3.5).", "mghdata train adqn --env coverage --workers 16 -o runs/adqn-cov"),
 }
 for _algo, (_text, _example) in _DISCRETE.items():
-    train_app.command(_algo)(stage_command(
+    stages.command(_algo)(stage_command(
         RLConfig, [Flag("env"), Flag("uavs"), Flag("reward"), Flag("episodes", ("--steps", "--episodes")),
                    Flag("workers"), Flag("lr"), Flag("gamma"), Flag("update_every"), Flag("entropy_coef"),
                    Flag("factored", ("--factored/--joint",)), Flag("backend"), Flag("ray_address"), *SHARED],
@@ -110,13 +111,13 @@ for _algo, (_text, _example) in _DISCRETE.items():
                    f"Table 5.1.\n\nExample: `{_example}`",
         fixed=lambda values, algo=_algo: {"algo": algo}))
 
-train_app.command("bc")(stage_command(
+stages.command("bc")(stage_command(
     BCConfig, [Flag("dataset", required=True), Flag("heads"), Flag("epochs", ("--epochs", "--steps")),
                Flag("val_fraction"), *SHARED], _bc,
     "Behaviour-clone the rule-based CGF logs into the PPO actor (the start of `train ppo --init`); `--steps` "
     "counts epochs.\n\nExample: `mghdata train bc --dataset datasets/cgf-a2g --heads four-worker -o runs/bc-a2g`"))
 
-train_app.command("ppo")(stage_command(
+stages.command("ppo")(stage_command(
     PPOConfig, [Flag("scenario"), Flag("env"), Flag("algo"), Flag("steps"), Flag("init"), Flag("workers"),
                 Flag("ray_address"), Flag("num_envs"), Flag("critic"), Flag("shared", ("--shared/--per-agent",)),
                 Flag("random_start", ("--random-start/--constant-start",)), Flag("wandb", ("--wandb",)), *SHARED],
