@@ -21,8 +21,11 @@ system-packages:
 	  || echo "warning: could not install ffmpeg; torchcodec will be unavailable (PyAV still works)"; \
 	else echo "note: install ffmpeg (e.g. apt-get install ffmpeg) for torchcodec; PyAV works without it"; fi
 
+# djitellopy (the third-party Tello client the tests fly the emulator with) without its dependencies: it
+# needs opencv-python, which would replace the headless OpenCV; the version it imports (2.5.0) needs only av, numpy.
 install: $(BIN)/python system-packages
 	$(BIN)/pip install --quiet -e '.[test]'
+	$(BIN)/pip install --quiet --no-deps djitellopy==2.5.0
 
 demo: install
 	$(BIN)/mghdata demo --overwrite

@@ -31,42 +31,19 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
-from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mghdata import __version__
 from mghdata.errors import BadInputError
+from mghdata.log.mavlink_events import EVENT_SCHEMA, TOPIC_EVENTS, MavlinkEvents, enum_name, is_vehicle
 from mghdata.log.schemas import JSON_SCHEMAS
 from mghdata.log.writer import FlightLogWriter
 from mghdata.outputs import check_output, staged_output
 
-TOPIC_EVENTS = "/mavlink/events"
-EVENT_SCHEMA = "mghdata.MavlinkEvent"
 _STAMP_BYTES = 8
 _MAX_TIME_NS = 1 << 64  # MCAP's log time is a uint64 (the year 2554): a later stamp is damage
 _EARTH_RADIUS_M = 6_378_137.0
 _POSITION_MAX_AGE_NS = 2_000_000_000  # an older position is not the vehicle's any more (a reboot, a lost fix)
-
-# The writer takes JSON schemas from this registry; each MAVLink message type adds its own on first use.
-JSON_SCHEMAS[EVENT_SCHEMA] = {
-    "title": EVENT_SCHEMA,
-    "description": "Something a MAVLink log says happened: a vehicle's flight mode (its first HEARTBEAT and each "
-                   "change), arming, disarming, or a STATUSTEXT.",
-    "type": "object",
-    "properties": {
-        "type": {"enum": ["mode", "arm", "disarm", "statustext"]},
-        "sysid": {"type": "integer"},
-        "compid": {"type": "integer"},
-        "mode": {"type": "string", "description": "mode, arm, disarm: the flight mode (mavutil.mode_string_v10)"},
-        "previous_mode": {"type": ["string", "null"], "description": "mode: null at the vehicle's first HEARTBEAT"},
-        "armed": {"type": "boolean"},
-        "severity": {"type": "integer", "description": "statustext: MAV_SEVERITY, 0 emergency .. 7 debug"},
-        "severity_name": {"type": "string"},
-        "text": {"type": "string"},
-    },
-    "required": ["type", "sysid", "compid"],
-}
-
 
 @dataclass(frozen=True)
 class TlogImport:
@@ -169,22 +146,12 @@ class _Records:
         return None if isinstance(msg, mavlink.MAVLink_unknown) else (t_ns, msg)
 
 
-def _is_vehicle(heartbeat: mavlink.MAVLink_heartbeat_message) -> bool:
-    """A flight controller, not a ground station, gimbal or companion computer."""
-    return heartbeat.type != mavlink.MAV_TYPE_GCS and heartbeat.autopilot != mavlink.MAV_AUTOPILOT_INVALID
-
-
 def _has_fix(msg: mavlink.MAVLink_global_position_int_message) -> bool:
     return bool(msg.lat or msg.lon)
 
 
 def _iso(t_ns: int) -> str:
     return datetime.fromtimestamp(t_ns / 1e9, UTC).isoformat()
-
-
-def _enum_name(enum: str, value: int) -> str:
-    entry = mavlink.enums[enum].get(value)
-    return entry.name.removeprefix(f"{enum}_").lower() if entry else str(value)
 
 
 @dataclass
@@ -208,8 +175,8 @@ class _Survey:
         hb = self.heartbeat
         return {
             "source": "tlog", "input": path.name, "software_version": __version__,
-            "vehicle": _enum_name("MAV_TYPE", hb.type) if hb else "unknown",
-            "autopilot": _enum_name("MAV_AUTOPILOT", hb.autopilot) if hb else "unknown",
+            "vehicle": enum_name("MAV_TYPE", hb.type) if hb else "unknown",
+            "autopilot": enum_name("MAV_AUTOPILOT", hb.autopilot) if hb else "unknown",
             "sysid": hb.get_srcSystem() if hb else None,
             "start_time": _iso(self.start_ns), "end_time": _iso(self.end_ns),
             "duration_s": (self.end_ns - self.start_ns) / 1e9,
@@ -229,7 +196,7 @@ def _survey(records: _Records, path: Path) -> _Survey:
         counts[name] += 1
         start = t if start is None else start
         end = t
-        if heartbeat is None and name == "HEARTBEAT" and _is_vehicle(msg):
+        if heartbeat is None and name == "HEARTBEAT" and is_vehicle(msg):
             heartbeat = msg
         fixes += name == "GLOBAL_POSITION_INT" and _has_fix(msg)
     if not counts:
@@ -278,7 +245,7 @@ class _Importer:
         self.position: tuple[float, float, float] | None = None  # NED, m
         self.position_ns = 0
         self.origin: tuple[float, float] | None = None  # the first GLOBAL_POSITION_INT fix: lat, lon in rad
-        self.modes: dict[tuple[int, int], tuple[str, bool]] = {}
+        self.event_maker = MavlinkEvents()
         self.poses = self.events = 0
 
     def add(self, t: int, msg: mavlink.MAVLink_message) -> None:
@@ -286,27 +253,15 @@ class _Importer:
         body = {k: _jsonable(v) for k, v in msg.to_dict().items() if k != "mavpackettype"}
         body.update(sysid=msg.get_srcSystem(), compid=msg.get_srcComponent())
         self.log.write_json(f"/mavlink/{name}", t, body, schema=_message_schema(msg))
-        if name == "HEARTBEAT" and _is_vehicle(msg):
-            self._heartbeat(t, msg)
-        elif name == "STATUSTEXT":
-            self._event(t, msg, "statustext", severity=msg.severity,
-                        severity_name=_enum_name("MAV_SEVERITY", msg.severity), text=body["text"])
-        elif self.vehicle in (None, msg.get_srcSystem()):
+        for event in self.event_maker.of(msg):
+            self.log.write_json(TOPIC_EVENTS, t, event, schema=EVENT_SCHEMA)
+            self.events += 1
+        if name not in ("HEARTBEAT", "STATUSTEXT") and self.vehicle in (None, msg.get_srcSystem()):
             if name == self.position_source:
                 self._position(t, msg)
             elif name == "ATTITUDE" and self.position is not None and t - self.position_ns <= _POSITION_MAX_AGE_NS:
                 self.log.write_pose(t, *ned_to_enu(self.position, (msg.roll, msg.pitch, msg.yaw)))
                 self.poses += 1
-
-    def _heartbeat(self, t: int, msg: mavlink.MAVLink_heartbeat_message) -> None:
-        mode, armed = mavutil.mode_string_v10(msg), bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-        source = (msg.get_srcSystem(), msg.get_srcComponent())
-        previous = self.modes.get(source)
-        if previous is None or previous[0] != mode:
-            self._event(t, msg, "mode", mode=mode, previous_mode=previous and previous[0], armed=armed)
-        if previous is not None and previous[1] != armed:
-            self._event(t, msg, "arm" if armed else "disarm", mode=mode, armed=armed)
-        self.modes[source] = (mode, armed)
 
     def _position(self, t: int, msg: mavlink.MAVLink_message) -> None:
         if msg.get_type() == "LOCAL_POSITION_NED":
@@ -322,8 +277,3 @@ class _Importer:
         else:
             return
         self.position_ns = t
-
-    def _event(self, t: int, msg: mavlink.MAVLink_message, kind: str, **fields: object) -> None:
-        self.log.write_json(TOPIC_EVENTS, t, {"type": kind, "sysid": msg.get_srcSystem(),
-                                              "compid": msg.get_srcComponent(), **fields}, schema=EVENT_SCHEMA)
-        self.events += 1
