@@ -12,19 +12,27 @@ state latency: from a forward command to the first telemetry that moves with it;
 the arrival of the first camera frame that shows the turn (decoding not included); both with the vehicle
 polled at 20 Hz (at the 5 Hz control rate the answer could only be a multiple of 200 ms).
 
+Each source is flown once per ``--neighbour`` count: that many CPU-bound neighbour processes (busy
+loops) run beside the recorder and the emulator while it records (0: none), so the jitter row says what
+a loaded machine does to the control tick. ``--encode`` picks where the frames are JPEG-encoded and
+written: ``worker`` (the recorder's log worker, the default) or ``inline`` (on the control thread, as
+before the worker: the baseline); frames the worker had to drop are counted.
+
 Usage: python bench/bench_sources.py [--source tello,mavlink] [--seconds 20] [--camera-size 960x720]
+       [--neighbour 0,2] [--encode worker,inline]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import subprocess
 import sys
 import tempfile
 import time
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import replace
 from pathlib import Path
 
@@ -34,7 +42,7 @@ from _common import report
 from mghdata.log.reader import FlightLogReader
 from mghdata.log.schemas import TOPIC_ACTION, TOPIC_CAMERA, TOPIC_EPISODE, TOPIC_SAFETY_EVENTS, TOPIC_VIDEO
 from mghdata.quadroom.pilots import ExpertPilot
-from mghdata.recorder import RecordBudget, record
+from mghdata.recorder import FRAME_BACKLOG, RecordBudget, record
 from mghdata.vehicles.base import Vehicle
 from mghdata.vehicles.guard import guarded
 from mghdata.vehicles.mavlink import MavlinkConfig, MavlinkVehicle
@@ -48,6 +56,18 @@ def _emulator(args: list[str]) -> subprocess.Popen:
     if proc.poll() is not None:
         raise SystemExit(f"the emulator did not start: {proc.stderr.read().decode()[-500:]}")
     return proc
+
+
+@contextlib.contextmanager
+def _neighbour(processes: int) -> Iterator[None]:
+    """``processes`` busy loops beside this one: a CPU-bound neighbour (a training job, a build)."""
+    busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(processes)]
+    try:
+        yield
+    finally:
+        for proc in busy:
+            proc.kill()
+            proc.wait()
 
 
 LATENCY_POLL_HZ = 20.0
@@ -84,7 +104,7 @@ def _latency(make: Callable[[float], Vehicle], trials: int = 10) -> tuple[list[f
     return to_state, to_frame
 
 
-def measure(source: str, seconds: float, camera_size: str) -> dict:
+def measure(source: str, seconds: float, camera_size: str, neighbour: int = 0, encode: str = "worker") -> dict:
     if source == "tello":
         config = TelloConfig(host="127.0.0.1", local_host="127.0.0.1")
         emulator_args = ["tello", "--camera-size", camera_size]
@@ -100,13 +120,14 @@ def measure(source: str, seconds: float, camera_size: str) -> dict:
             return MavlinkVehicle(replace(mav, control_rate_hz=rate_hz))
     emulator = _emulator(emulator_args)
     try:
-        with tempfile.TemporaryDirectory() as tmp:
+        with tempfile.TemporaryDirectory() as tmp, _neighbour(neighbour):
             path = Path(tmp) / f"{source}.mcap"
             cpu0, wall0 = os.times(), time.perf_counter()
             with guarded(make()) as vehicle:
                 steps = int(seconds * vehicle.control_rate_hz)   # one episode of that many control ticks
-                record(vehicle, ExpertPilot(), path, RecordBudget(samples=steps, max_steps=steps), seed=1,
-                       source=source, progress=False)
+                summary = record(vehicle, ExpertPilot(), path, RecordBudget(samples=steps, max_steps=steps),
+                                 seed=1, source=source, progress=False,
+                                 backlog=FRAME_BACKLOG if encode == "worker" else 0)
             cpu1, wall = os.times(), time.perf_counter() - wall0
             times: dict[str, list[int]] = defaultdict(list)
             starts = []
@@ -114,7 +135,7 @@ def measure(source: str, seconds: float, camera_size: str) -> dict:
                 times[m.topic].append(m.log_time_ns)
                 if m.topic == TOPIC_EPISODE and m.json().get("event") == "start":
                     starts.append(m.log_time_ns)
-        to_state, to_frame = _latency(make)
+            to_state, to_frame = _latency(make)
     finally:
         emulator.terminate()
         emulator.wait(timeout=10)
@@ -123,14 +144,15 @@ def measure(source: str, seconds: float, camera_size: str) -> dict:
     period = (np.diff(action_ns) / 1e9)[np.diff(episode) == 0]   # within an episode only
     span = (action_ns[-1] - action_ns[0]) / 1e9
     cpu = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system)
-    return {"source": f"{source} (emulator)", "camera": camera_size, "seconds": round(span, 1),
+    return {"source": f"{source} (emulator)", "camera": camera_size, "neighbour_procs": neighbour, "encode": encode,
+            "seconds": round(span, 1),
             "episodes": len(starts), "safety_events": len(times[TOPIC_SAFETY_EVENTS]),
             "control_hz": round(1 / float(np.mean(period)), 2),
             "period_p50_ms": round(float(np.percentile(period, 50)) * 1e3, 1),
             "period_p99_ms": round(float(np.percentile(period, 99)) * 1e3, 1),
             "jitter_p99_ms": round(float(np.percentile(np.abs(period - 0.2), 99)) * 1e3, 1),
             "video_units_per_s": round(len(times[TOPIC_VIDEO]) / span, 1),
-            "frames_per_s": round(len(times[TOPIC_CAMERA]) / span, 1),
+            "frames_per_s": round(len(times[TOPIC_CAMERA]) / span, 1), "frames_dropped": summary.frames_dropped,
             "recorder_cpu_cores": round(cpu / wall, 2),
             "command_to_state_ms_mean": round(float(np.mean(to_state)) * 1e3, 1) if to_state else None,
             "command_to_frame_ms_mean": round(float(np.mean(to_frame)) * 1e3, 1) if to_frame else None}
@@ -141,9 +163,14 @@ def main() -> None:
     parser.add_argument("--source", default="tello,mavlink")
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--camera-size", default="960x720")
+    parser.add_argument("--neighbour", default="0,2", help="CPU-bound neighbour processes, one row per count")
+    parser.add_argument("--encode", default="worker", help="worker (the default) and/or inline (the baseline)")
     args = parser.parse_args()
-    rows = [measure(source, args.seconds, args.camera_size) for source in args.source.split(",")]
-    report("sources", rows, {"target": "5 Hz, p99 jitter < 20 ms, 30 fps at 960x720, < 1 core"})
+    rows = [measure(source, args.seconds, args.camera_size, int(neighbour), encode)
+            for source in args.source.split(",") for neighbour in args.neighbour.split(",")
+            for encode in args.encode.split(",")]
+    report("sources", rows, {"target": "5 Hz, p99 jitter < 20 ms (with a CPU-bound neighbour too), "
+                                       "30 fps at 960x720, < 1 core", "cores": os.cpu_count()})
 
 
 if __name__ == "__main__":

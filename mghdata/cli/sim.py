@@ -95,36 +95,59 @@ def emulate_tello(
 
 @emulate_app.command("mavlink")
 def emulate_mavlink(
-    url: Annotated[str, typer.Option(help="Where to serve: tcp:HOST:PORT.")] = "tcp:127.0.0.1:5760",
+    url: Annotated[str | None, typer.Option(help="Where to serve: ardupilot listens on tcp:HOST:PORT "
+                                                 "(tcp:127.0.0.1:5760, as its SITL), px4 sends from "
+                                                 "udp:HOST:PORT (udp:127.0.0.1:14580, as its SITL's offboard "
+                                                 "link).")] = None,
+    client: Annotated[str, typer.Option(help="px4: the ground station's HOST:PORT, which HEARTBEATs go to until "
+                                             "it is heard (it listens with udpin:HOST:PORT); datagrams from other "
+                                             "hosts are ignored.")] = "127.0.0.1:14540",
     arm_ready: Annotated[float, typer.Option(help="Seconds after start before arming is accepted (SITL: "
                                                   "~40).")] = 0.0,
     origin_delay: Annotated[float, typer.Option(help="Seconds after start before the local position and GUIDED "
                                                      "(SITL: ~18).")] = 0.0,
     drop_after: Annotated[float | None, typer.Option(help="Go silent after this many seconds (a lost "
                                                           "link).")] = None,
-    autopilot: Annotated[str, typer.Option(help="ardupilot (ArduCopter: GUIDED, NAV_TAKEOFF) or px4 (OFFBOARD, "
-                                                "PX4 modes).")] = "ardupilot",
+    autopilot: Annotated[str, typer.Option(help="ardupilot (ArduCopter over TCP: GUIDED, NAV_TAKEOFF) or px4 "
+                                                "(over UDP: OFFBOARD, PX4 modes).")] = "ardupilot",
 ) -> None:
-    """An ArduCopter (or a PX4) on this machine until Ctrl-C: MAVLink 2 over TCP, flown by the QuadRoom physics.
+    """An ArduCopter (MAVLink 2 over TCP) or a PX4 (over UDP) on this machine until Ctrl-C, flown by the QuadRoom
+    physics.
 
     Example: `mghdata emulate mavlink`, then in another terminal `mghdata record --source mavlink --pilot random
-    --duration 20 -o flights/emulated.mcap` (or `mavproxy.py --master tcp:127.0.0.1:5760`)
+    --duration 20 -o flights/emulated.mcap` (or `mavproxy.py --master tcp:127.0.0.1:5760`). A PX4:
+    `mghdata emulate mavlink --autopilot px4`, then `mghdata record --source mavlink --mavlink-url
+    udpin:127.0.0.1:14540 --pilot random --duration 20 -o flights/px4.mcap`
     """
     import time
 
     from mghdata.vehicles.emulators.mavlink import MavlinkEmulator, MavlinkEmulatorConfig
 
-    kind, _, address = url.partition(":")
-    host, _, port = address.rpartition(":")
-    if kind != "tcp" or not host or not port.isdigit():
-        raise BadArgumentError(f"--url must look like tcp:127.0.0.1:5760, got {url!r}")
+    transport = "udp" if autopilot == "px4" else "tcp"
+    where = {}
+    if url is not None:
+        kind, _, address = url.partition(":")
+        host, _, port = address.rpartition(":")
+        if kind != transport or not host or not port.isdigit():
+            raise BadArgumentError(f"--url for {autopilot} must look like {transport}:127.0.0.1:"
+                                   f"{14580 if transport == 'udp' else 5760}, got {url!r}")
+        where = {"host": host, "port": int(port)}
+    client_host, _, client_port = client.rpartition(":")
+    if not client_host or not client_port.isdigit():
+        raise BadArgumentError(f"--client must look like 127.0.0.1:14540, got {client!r}")
     if arm_ready < 0 or origin_delay < 0:
         raise BadArgumentError(f"--arm-ready and --origin-delay must be at least 0, got {arm_ready} and "
                                f"{origin_delay}")
-    config = MavlinkEmulatorConfig(host=host, port=int(port), arm_ready_s=arm_ready, origin_s=origin_delay,
-                                   drop_after_s=drop_after, autopilot=autopilot)
+    config = MavlinkEmulatorConfig(**where, client_host=client_host, client_port=int(client_port),
+                                   arm_ready_s=arm_ready, origin_s=origin_delay, drop_after_s=drop_after,
+                                   autopilot=autopilot)
     with MavlinkEmulator(config) as emulator:
+        if transport == "udp":
+            served = (f"UDP {config.host}:{emulator.port} -> {client_host}:{client_port} (connect with "
+                      f"{emulator.url})")
+        else:
+            served = emulator.url
         name = "PX4" if autopilot == "px4" else "ArduCopter"
-        typer.echo(f"MAVLink emulator ({name}, system 1) on {emulator.url}; Ctrl-C stops it")
+        typer.echo(f"MAVLink emulator ({name}, system 1) on {served}; Ctrl-C stops it")
         while True:
             time.sleep(1)

@@ -79,8 +79,7 @@ class FlightLogWriter:
         self.jpeg_quality = jpeg_quality
         self.message_count = 0
         self._closed = False
-        self._writer.add_metadata(RECORDING_METADATA, {
-            k: v if isinstance(v, str) else json.dumps(v) for k, v in recording.items()})
+        self.write_metadata(RECORDING_METADATA, recording)
         self._flush()
 
     def _schema(self, name: str) -> int:
@@ -109,6 +108,10 @@ class FlightLogWriter:
         self._writer.flush()
         self._pending_bytes = 0
         self._last_flush = time.monotonic()
+
+    def write_metadata(self, name: str, values: dict) -> None:
+        """A metadata record, values JSON-encoded unless strings (read back by ``FlightLogReader.metadata``)."""
+        self._writer.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v) for k, v in values.items()})
 
     def write_json(self, topic: str, log_time_ns: int, message: dict, schema: str | None = None) -> None:
         """Log a JSON message; the schema defaults to the topic's own (see ``schemas``)."""

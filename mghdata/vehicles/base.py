@@ -23,6 +23,9 @@ ACTION_NAMES = ("roll", "pitch", "throttle", "yaw")
 VIDEO_KEY = "video_access_units"
 """``Observation.extras`` key of a streaming camera's raw H.264 access units since the last tick:
 ``[(time_ns, bytes)]``; the recorder logs them as they are, without re-encoding."""
+MAVLINK_EVENTS_KEY = "mavlink_events"
+"""``Observation.extras`` key of an autopilot's ``mghdata.MavlinkEvent`` dicts since the last tick (modes, arming,
+STATUSTEXT), each with its ``time_ns``; the recorder logs them on ``/mavlink/events``."""
 STATE_NAMES = ("vx", "vy", "vz", "ax", "ay", "az")
 
 
@@ -59,6 +62,9 @@ class Vehicle(ABC):
 
     name: str = "vehicle"
     control_rate_hz: float = 5.0
+    on_the_clock: bool = True
+    """Whether the vehicle keeps wall time (a real aircraft, a paced simulator): a guard then times its
+    watchdog by the clock, and a recorder behind on such a tick drops frames rather than wait."""
 
     @abstractmethod
     def start_episode(self, seed: int | None = None) -> Observation:

@@ -34,7 +34,6 @@ import numpy as np
 from mghdata.errors import BadArgumentError, VehicleError
 from mghdata.quadroom.room import RoomSpec
 from mghdata.vehicles.base import Observation, RealVehicle, Vehicle
-from mghdata.vehicles.sim import SimQuad
 
 BATTERY_KEY = "battery_pct"
 """``Observation.extras`` key of the battery charge in percent, for vehicles that report one."""
@@ -105,6 +104,7 @@ class SafetyGuard(Vehicle):
         self.vehicle = vehicle
         self.config = config or SafetyConfig()
         self.name, self.control_rate_hz = vehicle.name, vehicle.control_rate_hz
+        self.on_the_clock = vehicle.on_the_clock
         self._clock = clock or (lambda: self._now_ns / 1e9)
         self._now_ns = 0
         self._events: list[dict] = []
@@ -229,5 +229,4 @@ class SafetyGuard(Vehicle):
 
 def guarded(vehicle: Vehicle, config: SafetyConfig | None = None) -> SafetyGuard:
     """``vehicle`` behind a safety guard, on the simulator's clock where it runs faster than real time."""
-    simulated = isinstance(vehicle, SimQuad) and not vehicle.config.realtime
-    return SafetyGuard(vehicle, config, clock=None if simulated else time.monotonic)
+    return SafetyGuard(vehicle, config, clock=time.monotonic if vehicle.on_the_clock else None)

@@ -31,6 +31,7 @@ import os
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -38,9 +39,10 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mghdata.errors import BadArgumentError, LinkLostError, VehicleError
+from mghdata.log.mavlink_events import MavlinkEvents, enum_name, is_arming_reason
 from mghdata.quadroom.quad import GRAVITY
 from mghdata.quadroom.room import CameraSpec, RoomRenderer, rotation_from_rpy
-from mghdata.vehicles.base import CameraFrame, Observation, RealVehicle
+from mghdata.vehicles.base import MAVLINK_EVENTS_KEY, CameraFrame, Observation, RealVehicle
 from mghdata.vehicles.stream_camera import StreamCamera
 
 log = logging.getLogger(__name__)
@@ -51,8 +53,10 @@ GCS_COMPONENT = mavlink.MAV_COMP_ID_MISSIONPLANNER
 ARDUPILOT_MODES = {"GUIDED": 4, "LAND": 9}
 PX4_OFFBOARD = 6 << 16
 """PX4's custom mode of OFFBOARD: main mode 6 in bits 16-23."""
+CONFIRM_TIMEOUT_S = 2.5
+"""How long an accepted mode change may take to show in the HEARTBEAT (1 Hz on ArduPilot and PX4)."""
 TELEMETRY = ("ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "HIGHRES_IMU", "SCALED_IMU", "BATTERY_STATUS",
-             "EXTENDED_SYS_STATE")
+             "EXTENDED_SYS_STATE", "SYS_STATUS")
 """What we ask for; ATTITUDE and LOCAL_POSITION_NED must be granted, the rest where the autopilot has them."""
 _REQUIRED = ("ATTITUDE", "LOCAL_POSITION_NED")
 
@@ -79,7 +83,8 @@ class MavlinkConfig:
     retries: int = 3
     """Tries of a command whose ACK does not come."""
     arm_timeout_s: float = 60.0
-    """Seconds to keep trying GUIDED and arming while the autopilot refuses (SITL: about 40 s after boot)."""
+    """Seconds to wait for the autopilot's pre-arm checks to pass (SYS_STATUS says when they do; SITL: about
+    40 s after boot), and then to keep trying GUIDED and arming while it refuses."""
     arm_retry_s: float = 1.0
     takeoff_altitude_m: float = 1.0
     """Take-off height above home (the QuadRoom is 2.5 m high)."""
@@ -152,7 +157,10 @@ class MavlinkVehicle(RealVehicle):
         self.bad_data = 0
         self.status_texts: deque[str] = deque(maxlen=50)
         """The autopilot's latest STATUSTEXT messages (arming refusals give their reasons there)."""
-        self._texts_heard = 0
+        self._complaints: deque[str] = deque(maxlen=10)  # texts of severity warning or worse: refusals' reasons
+        self._complaints_heard = 0
+        self._event_maker = MavlinkEvents()
+        self._events: deque[dict] = deque(maxlen=1000)  # for the next observation's extras (bounded: unrecorded)
         self.granted: dict[str, bool] = {}
         self.target: tuple[int, int] | None = None
         self.autopilot: int | None = None
@@ -285,13 +293,16 @@ class MavlinkVehicle(RealVehicle):
                     self.target, self.autopilot = (msg.get_srcSystem(), msg.get_srcComponent()), msg.autopilot
                 if (msg.get_srcSystem(), msg.get_srcComponent()) == self.target:
                     self._latest[kind] = msg
+                    self._events.extend({**e, "time_ns": time.time_ns()} for e in self._event_maker.of(msg))
             elif kind == "COMMAND_ACK":
                 self._acks[msg.command] = msg
             elif kind == "STATUSTEXT":
-                text = msg.text.rstrip("\0")
-                self.status_texts.append(text)
-                self._texts_heard += 1
-                log.info("%s says: %s", self.config.url, text)
+                self.status_texts.append(msg.text)
+                if msg.severity <= mavlink.MAV_SEVERITY_WARNING:
+                    self._complaints.append(msg.text)
+                    self._complaints_heard += 1
+                self._events.extend({**e, "time_ns": time.time_ns()} for e in self._event_maker.of(msg))
+                log.info("%s says: %s", self.config.url, msg.text)
             elif self.target is not None and msg.get_srcSystem() == self.target[0]:
                 self._latest[kind] = msg
             if self.target is not None and msg.get_srcSystem() == self.target[0]:
@@ -378,20 +389,86 @@ class MavlinkVehicle(RealVehicle):
             return glob.relative_alt / 1000
         return -local.z if local is not None else -np.inf
 
-    def _until_accepted(self, what: str, send: object) -> None:
-        """Retry a command the autopilot refuses while it boots, logging its STATUSTEXT reasons."""
+    @property
+    def arming_reasons(self) -> list[str]:
+        """The autopilot's latest distinct "PreArm: ..." / "Arm: ..." lines: why it does not arm."""
+        with self._data:
+            newest_first = dict.fromkeys(t for t in reversed(self.status_texts) if is_arming_reason(t))
+        return list(newest_first)[:3]
+
+    def _prearm_checks_fail(self) -> bool:
+        """SYS_STATUS's pre-arm check bit says not yet (False where the autopilot does not report it)."""
+        status, bit = self._get("SYS_STATUS"), mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        return status is not None and bool(status.onboard_control_sensors_enabled & bit) \
+            and not status.onboard_control_sensors_health & bit
+
+    def _wait_for_prearm_checks(self) -> None:
+        """Wait while the autopilot reports failing pre-arm checks, saying why every 10 s (asked for with
+        ``MAV_CMD_RUN_PREARM_CHECKS``, which ArduPilot answers with its "PreArm: ..." lines)."""
+        start = time.monotonic()
+        deadline, note = start + self.config.arm_timeout_s, start
+        if self.granted.get("SYS_STATUS"):
+            with self._data:  # the first SYS_STATUS, asked for at connection, may not have come yet
+                self._data.wait_for(lambda: "SYS_STATUS" in self._latest or self._eof, 2.0)
+        while self._prearm_checks_fail():
+            now = time.monotonic()
+            if now > deadline:
+                raise VehicleError(f"{self._where()}'s pre-arm checks failed for {self.config.arm_timeout_s:g} s: "
+                                   f"{'; '.join(self.arming_reasons) or 'no reason given'}")
+            if now >= note:
+                heard = self._complaints_heard
+                try:
+                    self._command(mavlink.MAV_CMD_RUN_PREARM_CHECKS, retries=1)
+                except VehicleError:
+                    pass  # an autopilot without the command: its own periodic PreArm lines still come
+                reasons = self._complaints_since(heard) or self.arming_reasons or ["no reason given yet"]
+                log.warning("waiting for %s's pre-arm checks (%.0f s, at most %g): %s", self._where(), now - start,
+                            self.config.arm_timeout_s, "; ".join(reasons))
+                note += 10.0
+            self._wait(0.5)
+
+    def _complaints_since(self, heard_before: int) -> list[str]:
+        """The warnings the autopilot gave after the first ``heard_before``; it says why it refused a command just
+        after its COMMAND_ACK, so wait briefly for that."""
+        with self._data:
+            self._data.wait_for(lambda: self._complaints_heard > heard_before or self._eof, 0.5)
+            fresh = min(self._complaints_heard - heard_before, len(self._complaints))
+            return list(self._complaints)[len(self._complaints) - fresh:]
+
+    def _until_accepted(self, what: str, send: Callable[[], int], shows: Callable[[], bool] | None = None) -> None:
+        """Retry a command the autopilot refuses while it boots, logging its STATUSTEXT reasons. With ``shows``, an
+        accepted command counts once the telemetry shows it: ArduPilot SITL acknowledges a mode change in its first
+        moments and then finishes booting into its start mode all the same."""
         deadline = time.monotonic() + self.config.arm_timeout_s
         while True:
-            heard = self._texts_heard
-            if send() == mavlink.MAV_RESULT_ACCEPTED:
-                return
-            fresh = min(self._texts_heard - heard, len(self.status_texts))
-            reasons = list(self.status_texts)[len(self.status_texts) - fresh:] or ["no reason given"]
+            heard = self._complaints_heard
+            result = send()
+            if result == mavlink.MAV_RESULT_ACCEPTED:
+                if shows is None or self._within(shows, CONFIRM_TIMEOUT_S):
+                    return
+                reasons = [f"acknowledged, but its HEARTBEAT still says {self._mode_name()}"]
+            else:
+                reasons = self._complaints_since(heard) or [f"{enum_name('MAV_RESULT', result)}, no reason given"]
             log.warning("%s refused %s: %s", self._where(), what, "; ".join(reasons))
             if time.monotonic() + self.config.arm_retry_s > deadline:
                 raise VehicleError(f"{self._where()} refused {what} for {self.config.arm_timeout_s:g} s: "
                                    f"{'; '.join(dict.fromkeys(reasons))}")
             self._wait(self.config.arm_retry_s)
+
+    def _within(self, ready: Callable[[], bool], timeout: float) -> bool:
+        with self._data:
+            return self._data.wait_for(lambda: ready() or self._eof, timeout) and not self._eof
+
+    def _mode_name(self) -> str:
+        heartbeat = self._get("HEARTBEAT")
+        return mavutil.mode_string_v10(heartbeat) if heartbeat is not None else "nothing"
+
+    def _in_mode(self, custom_mode: int) -> bool:
+        heartbeat = self._get("HEARTBEAT")
+        return heartbeat is not None and heartbeat.custom_mode == custom_mode
+
+    def _enter_mode(self, name: str, custom_mode: int) -> None:
+        self._until_accepted(name, lambda: self._set_mode(custom_mode), lambda: self._in_mode(custom_mode))
 
     def _set_mode(self, custom_mode: int) -> int:
         main, sub = (custom_mode >> 16 & 0xFF, custom_mode >> 24) if self.autopilot == mavlink.MAV_AUTOPILOT_PX4 \
@@ -402,16 +479,22 @@ class MavlinkVehicle(RealVehicle):
         return self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
 
     def _take_off_ardupilot(self) -> None:
-        """GUIDED, arm (both retried while refused), MAV_CMD_NAV_TAKEOFF, wait for 95 % of the height."""
-        self._until_accepted("GUIDED", lambda: self._set_mode(ARDUPILOT_MODES["GUIDED"]))
-        self._until_accepted("arming", self._arm)
+        """GUIDED, its pre-arm checks (ArduPilot checks for the mode it is in: GUIDED needs a position estimate),
+        arm and MAV_CMD_NAV_TAKEOFF (retried while refused), wait for 95 % of the height."""
+        self._enter_mode("GUIDED", ARDUPILOT_MODES["GUIDED"])
+        self._wait_for_prearm_checks()
         altitude = self.config.takeoff_altitude_m
-        result = self._command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude)
-        if result != mavlink.MAV_RESULT_ACCEPTED:
-            raise VehicleError(f"{self._where()} refused to take off (MAV_RESULT {result}): "
-                               f"{'; '.join(list(self.status_texts)[-3:])}")
+        self._until_accepted("arming and take-off", lambda: self._arm_and_take_off(altitude))
         self._wait_for(lambda: self._altitude() >= 0.95 * altitude, self.config.takeoff_timeout_s,
                        f"to climb to {altitude:g} m")
+
+    def _arm_and_take_off(self, altitude: float) -> int:
+        """Arm, then take off: both as one try, since SITL can pass its pre-arm checks and arm a few seconds
+        before its EKF lets it take off, and it disarms again 10 s after an arming without a take-off."""
+        result = self._arm()
+        if result != mavlink.MAV_RESULT_ACCEPTED:
+            return result
+        return self._command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude)
 
     def _wait(self, seconds: float) -> None:
         """Wait; on PX4 with hover set-points streaming at 10 Hz, which OFFBOARD needs to be entered and kept."""
@@ -426,7 +509,8 @@ class MavlinkVehicle(RealVehicle):
     def _take_off_px4(self) -> None:
         """Stream hover set-points, OFFBOARD, arm (streaming on while either is refused), then climb."""
         self._wait(1.0)  # PX4 enters OFFBOARD only with set-points arriving (> 2 Hz)
-        self._until_accepted("OFFBOARD", lambda: self._set_mode(PX4_OFFBOARD))
+        self._wait_for_prearm_checks()
+        self._enter_mode("OFFBOARD", PX4_OFFBOARD)
         self._until_accepted("arming", self._arm)
         altitude, deadline = self.config.takeoff_altitude_m, time.monotonic() + self.config.takeoff_timeout_s
         while self._altitude() < 0.95 * altitude:
@@ -443,7 +527,7 @@ class MavlinkVehicle(RealVehicle):
         c = self.config
         goal, deadline = np.asarray(c.episode_start, dtype=float), time.monotonic() + c.start_timeout_s
         while time.monotonic() < deadline:
-            obs = self._observation(render=False)
+            obs = self._observation(peek=True)
             if obs.position is None or obs.attitude is None:
                 time.sleep(0.1)
                 continue
@@ -462,7 +546,9 @@ class MavlinkVehicle(RealVehicle):
 
     # -- observations ------------------------------------------------------------------------------------
 
-    def _observation(self, render: bool = True) -> Observation:
+    def _observation(self, peek: bool = False) -> Observation:
+        """The latest telemetry as an observation; a ``peek`` (our own, while flying to the start) renders nothing
+        and leaves the autopilot's events for the next observation the recorder gets."""
         age = self._link_age()
         if self._eof or age > self.config.link_timeout_s:
             why = "it closed the connection" if self._eof else f"nothing heard for {min(age, 1e9):.1f} s"
@@ -476,11 +562,14 @@ class MavlinkVehicle(RealVehicle):
         velocity = np.zeros(3) if local is None else rotation.T @ enu_from_ned([local.vx, local.vy, local.vz])
         acceleration = self._acceleration(latest, attitude)
         frames = []
-        if render and self._renderer is not None and position is not None:
+        if not peek and self._renderer is not None and position is not None:
             frames.append(CameraFrame(time.time_ns(), self._renderer.render(self._camera, position, rotation)))
         elif self._stream is not None:
-            frames = self._stream.take(newest_only=not render)
+            frames = self._stream.take(newest_only=peek)
         extras = {"bad_data": self.bad_data, "armed": self._armed()}
+        if not peek:
+            with self._data:
+                extras[MAVLINK_EVENTS_KEY], self._events = list(self._events), deque(maxlen=self._events.maxlen)
         battery = latest.get("BATTERY_STATUS")
         if battery is not None and battery.battery_remaining >= 0:
             extras["battery_pct"] = float(battery.battery_remaining)

@@ -55,6 +55,7 @@ class SimQuad(Vehicle):
     def __init__(self, config: SimConfig = SimConfig(), renderer: RoomRenderer | None = None) -> None:
         self.config = config
         self.control_rate_hz = config.control_rate_hz
+        self.on_the_clock = config.realtime
         self.renderer = renderer or RoomRenderer(config.room)
         self.rng = np.random.default_rng()
         self.dynamics = QuadDynamics(config.quad, self.rng)

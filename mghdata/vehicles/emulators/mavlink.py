@@ -1,10 +1,13 @@
-"""An ArduCopter on loopback: MAVLink 2 over TCP (as SITL serves port 5760), flown by the QuadRoom physics.
+"""An ArduCopter (MAVLink 2 over TCP, as its SITL serves port 5760) or a PX4 (over UDP, as its SITL's offboard link
+talks to port 14540) on loopback, flown by the QuadRoom physics.
 
 It behaves as a real ArduCopter SITL was seen to: a HEARTBEAT at 1 Hz and nothing else
 until a ground station asks (``MAV_CMD_SET_MESSAGE_INTERVAL``, or the older
 ``REQUEST_DATA_STREAM`` that MAVProxy sends); ``LOCAL_POSITION_NED`` only once the
-"EKF" has an origin (``origin_s`` after ``start()``), GUIDED refused before then, and
-arming refused with a STATUSTEXT reason until ``arm_ready_s``. GUIDED +
+"EKF" has an origin (``origin_s`` after ``start()``); GUIDED accepted while disarmed (ArduPilot checks
+a mode's needs only when armed) and refused armed before the origin; the pre-arm checks failing until
+``arm_ready_s``: SYS_STATUS's pre-arm bit unhealthy, ``MAV_CMD_RUN_PREARM_CHECKS`` answered with a
+"PreArm: ..." STATUSTEXT and an arming command refused with an "Arm: ..." one. GUIDED +
 ``MAV_CMD_NAV_TAKEOFF`` climbs to the height above home; ``MAV_CMD_NAV_LAND`` (or LAND
 mode) descends and disarms on the floor. ``SET_POSITION_TARGET_LOCAL_NED`` velocity
 set-points (LOCAL_NED or the body frames; position targets are ignored) fly it in GUIDED
@@ -14,15 +17,22 @@ speed); the take-off and landing climb by a P-controller on height.
 
 ``autopilot="px4"`` is a PX4 instead, as far as a ground station sees: its HEARTBEAT says
 PX4 with PX4's custom modes (main mode in bits 16-23, sub mode in 24-31), OFFBOARD is
-accepted (and arming in it) only while set-points stream (one within 0.5 s), flies them,
-an armed OFFBOARD vehicle on the floor climbs when a set-point asks it up (PX4 has no
-take-off in OFFBOARD), set-points that stop for 1 s in the air fall back to AUTO.LOITER
-(PX4's offboard-loss failsafe), and ``MAV_CMD_NAV_LAND`` is AUTO.LAND.
+accepted (and arming in it) only while set-points stream (one within ``offboard_loss_s``,
+0.5 s), flies them, an armed OFFBOARD vehicle on the floor climbs when a set-point asks it
+up (PX4 has no take-off in OFFBOARD), set-points that stop for that long in the air fall
+back to AUTO.LOITER (PX4's offboard-loss failsafe), and ``MAV_CMD_NAV_LAND`` is AUTO.LAND.
+
+The PX4 talks UDP as PX4 SITL's offboard link does (``mavlink start -u 14580 -o 14540``):
+it binds ``host:port`` (127.0.0.1:14580) and sends its HEARTBEATs from boot to
+``client_host:client_port`` (127.0.0.1:14540, where a client's ``udpin:`` listens); once
+a datagram comes from the client's host it answers that datagram's source address.
+Datagrams from any other host are dropped unread (``foreign_packets`` counts them),
+for safety; PX4 itself locks onto its first sender, from any host, until it reboots.
 
 Home, the local frame's origin, is where it starts: on the floor at (0.5, 0) of the
 room, facing the target wall, and the room's x is east (heading 90°); so the local NED
-position is ``(y, x, -z)`` of the room position less home's. One client at a time; a new
-one after a disconnect starts with no telemetry requested. Faults for tests:
+position is ``(y, x, -z)`` of the room position less home's. One client at a time; over
+TCP a new one after a disconnect starts with no telemetry requested. Faults for tests:
 ``drop_after_s`` goes silent (sends nothing, ignores everything), ``inject()`` puts
 raw bytes (garbage, broken frames) on the wire.
 """
@@ -45,6 +55,7 @@ from mghdata.vehicles.mavlink import ARDUPILOT_MODES, PX4_OFFBOARD, enu_from_ned
 from mghdata.vehicles.sim import SimConfig
 
 _TICK_S = 0.01
+_DATAGRAMS_PER_TICK = 256  # a flood of datagrams still leaves the physics its ticks
 
 
 def _px4(main: int, sub: int = 0) -> int:
@@ -64,7 +75,11 @@ class _Flavour:
     land: str
     needs_position: tuple[str, ...]
     failsafe: str | None = None
-    """The mode set-points falling silent for ``_OFFBOARD_LOSS_S`` in the air switch to (PX4's offboard loss)."""
+    """The mode set-points falling silent for ``offboard_loss_s`` in the air switch to (PX4's offboard loss)."""
+    transport: str = "tcp"
+    """``tcp``: listen for one client; ``udp``: send to the client's address from a bound port."""
+    port: int = 5760
+    """The port served from, as the autopilot's SITL does: TCP 5760, UDP 14580."""
 
 
 _FLAVOURS = {
@@ -76,10 +91,8 @@ _FLAVOURS = {
                     {"MANUAL": _px4(1), "ALTCTL": _px4(2), "POSCTL": _px4(3), "AUTO.LOITER": _px4(4, 3),
                      "AUTO.RTL": _px4(4, 5), "AUTO.LAND": _px4(4, 6), "OFFBOARD": PX4_OFFBOARD},
                     "MANUAL", "OFFBOARD", "AUTO.LAND", ("POSCTL", "AUTO.LOITER", "AUTO.RTL", "OFFBOARD"),
-                    failsafe="AUTO.LOITER"),
+                    failsafe="AUTO.LOITER", transport="udp", port=14580),
 }
-_OFFBOARD_LOSS_S = 1.0
-_OFFBOARD_STREAM_S = 0.5
 _HOME = (-35.363261, 149.165230, 584.0)  # ArduPilot SITL's default home (CMAC), degrees and metres AMSL
 _EARTH_RADIUS_M = 6_378_137.0
 _DEFAULT_RATE_HZ = 4.0   # an interval of 0 asks for "the default rate"
@@ -99,13 +112,28 @@ TELEMETRY = tuple(name for names in _STREAMS.values() for name in names)
 
 @dataclass(frozen=True)
 class MavlinkEmulatorConfig:
-    """Where the emulator listens, how long it boots, and its faults."""
+    """Where the emulator serves (and to whom, over UDP), how long it boots, and its faults."""
 
     host: str = "127.0.0.1"
-    port: int = 5760
+    """The address bound: TCP's listener (ArduPilot) or UDP's own end (PX4); loopback unless told."""
+    port: int | None = None
+    """The TCP port listened on or the UDP port sent from; ``None``: the autopilot's own (5760 as ArduPilot SITL
+    serves, 14580 as PX4 SITL's offboard link binds); 0: any free one (see ``MavlinkEmulator.port``)."""
     autopilot: str = "ardupilot"
-    """``ardupilot`` (ArduCopter) or ``px4``: the heartbeat, the custom modes and how set-points fly."""
-    """TCP port (0: any free one, see ``MavlinkEmulator.port``)."""
+    """``ardupilot`` (ArduCopter, over TCP) or ``px4`` (over UDP): the heartbeat, the custom modes and how
+    set-points fly."""
+    client_host: str = "127.0.0.1"
+    """UDP only: the ground station's host. HEARTBEATs go there from boot; datagrams from other hosts are dropped."""
+    client_port: int = 14540
+    """UDP only: the port HEARTBEATs go to until the client is heard (PX4 SITL's ``-o 14540``, which MAVSDK and
+    ``udpin:0.0.0.0:14540`` listen on); after that replies go to the port the client sends from."""
+    offboard_loss_s: float = 0.5
+    """PX4: seconds a set-point keeps OFFBOARD fed (PX4's ``COM_OF_LOSS_T``). With none newer OFFBOARD and arming
+    in it are refused, and an OFFBOARD flight falls back to AUTO.LOITER. 0.5 s is the "> 2 Hz" PX4's docs ask
+    for; PX4's own default is 1.0 s."""
+    boot_s: float = 0.0
+    """Seconds after start in which a mode change is acknowledged and then lost as boot sets the start mode
+    (ArduPilot SITL: its first ~0.1 s, before "ArduPilot Ready")."""
     origin_s: float = 0.0
     """Seconds after start before the EKF origin is set: LOCAL_POSITION_NED and GUIDED wait for it (SITL: ~18)."""
     arm_ready_s: float = 0.0
@@ -125,6 +153,14 @@ class MavlinkEmulatorConfig:
     def __post_init__(self) -> None:
         if self.autopilot not in _FLAVOURS:
             raise BadArgumentError(f"autopilot must be one of {', '.join(_FLAVOURS)}, got {self.autopilot!r}")
+        if not (self.port is None or 0 <= self.port < 65536) or not 0 < self.client_port < 65536:
+            raise BadArgumentError(f"ports must be 1-65535 (0: any free one to serve from), got port {self.port} "
+                                   f"and client port {self.client_port}")
+        if self.client_host in ("", "0.0.0.0"):
+            raise BadArgumentError("client_host must be the ground station's address (PX4 SITL's: 127.0.0.1), not "
+                                   f"a wildcard, got {self.client_host!r}")
+        if self.offboard_loss_s <= 0:
+            raise BadArgumentError(f"offboard_loss_s must be above 0, got {self.offboard_loss_s}")
 
 
 class MavlinkEmulator:
@@ -144,6 +180,10 @@ class MavlinkEmulator:
         self.landed_state = mavlink.MAV_LANDED_STATE_ON_GROUND
         self.bad_data = 0
         self.messages_received = 0
+        self.foreign_packets = 0
+        """UDP: datagrams from a host other than ``client_host``, dropped unread."""
+        self.peer = (config.client_host, config.client_port)
+        """UDP: where it sends, the configured client until a datagram from the client's host names its source."""
         self.intervals: dict[str, float] = {}
         """Seconds between sends of each streamed message, as the client asked."""
         self._due: dict[str, float] = {}
@@ -152,25 +192,38 @@ class MavlinkEmulator:
         self._setpoint_heard = -np.inf   # monotonic time of the newest set-point, flown or not
         self._battery = 100.0
         self._stop = threading.Event()
-        self._wire = threading.Lock()   # the client socket: the loop's sends and inject()
+        self._wire = threading.Lock()   # the client socket (UDP: the peer): the loop's sends and inject()
         self._thread: threading.Thread | None = None
-        self._listener: socket.socket | None = None
+        self._listener: socket.socket | None = None   # TCP
         self._client: socket.socket | None = None
+        self._udp: socket.socket | None = None
+        self._client_ip = config.client_host   # the numeric address datagrams are checked against
         self._mav = self._new_mav()
         self._started = time.monotonic()
 
     # -- lifecycle -----------------------------------------------------------------------------------
 
     def start(self) -> MavlinkEmulator:
-        listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        c = self.config
+        port = self.flavour.port if c.port is None else c.port
+        udp = self.flavour.transport == "udp"
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM if udp else socket.SOCK_STREAM)
         try:
-            listener.bind((self.config.host, self.config.port))
+            if udp:
+                self._client_ip = socket.gethostbyname(c.client_host)
+            else:
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            sock.bind((c.host, port))
         except OSError as exc:
-            listener.close()
-            raise BadArgumentError(f"cannot listen on {self.config.host}:{self.config.port}: {exc.strerror}") from None
-        listener.listen(1)
-        self._listener = listener
+            sock.close()
+            raise BadArgumentError(f"cannot serve MAVLink on {'UDP' if udp else 'TCP'} {c.host}:{port} (client "
+                                   f"{c.client_host}): {exc.strerror or exc}") from None
+        if udp:
+            sock.setblocking(False)
+            self._udp = sock
+        else:
+            sock.listen(1)
+            self._listener = sock
         self._started = time.monotonic()
         self._thread = threading.Thread(target=self._serve, name="mavlink-emulator", daemon=True)
         self._thread.start()
@@ -183,18 +236,21 @@ class MavlinkEmulator:
             self._thread.join()
             self._thread = None
         self._drop_client()
-        if self._listener is not None:
-            self._listener.close()
-            self._listener = None
+        for sock in (self._listener, self._udp):
+            if sock is not None:
+                sock.close()
+        self._listener = self._udp = None
 
     @property
     def port(self) -> int:
-        """The bound TCP port (the one chosen when configured as 0)."""
-        return self._listener.getsockname()[1]
+        """The bound TCP or UDP port (the one chosen when configured as 0)."""
+        return (self._listener or self._udp).getsockname()[1]
 
     @property
     def url(self) -> str:
-        """The pymavlink connection string of this emulator."""
+        """The pymavlink connection string a client uses: ``tcp:HOST:PORT``, or over UDP ``udpin:`` the client's."""
+        if self.flavour.transport == "udp":
+            return f"udpin:{self.config.client_host}:{self.config.client_port}"
         return f"tcp:{self.config.host}:{self.port}"
 
     def __enter__(self) -> MavlinkEmulator:
@@ -204,9 +260,11 @@ class MavlinkEmulator:
         self.stop()
 
     def inject(self, raw: bytes) -> None:
-        """Put raw bytes on the wire to the client, as a noisy link would."""
+        """Put raw bytes on the wire to the client (over UDP, one datagram), as a noisy link would."""
         with self._wire:
-            if self._client is not None:
+            if self._udp is not None:
+                self._udp.sendto(raw, self.peer)
+            elif self._client is not None:
                 self._client.sendall(raw)
 
     # -- the link ------------------------------------------------------------------------------------
@@ -219,7 +277,15 @@ class MavlinkEmulator:
     def write(self, buf: bytes) -> None:
         """pymavlink's output: to the client, unless silent."""
         with self._wire:
-            if self._client is None or self._silent():
+            if self._silent():
+                return
+            if self._udp is not None:
+                try:
+                    self._udp.sendto(buf, self.peer)
+                except OSError:
+                    pass  # nobody listening there yet (port unreachable): UDP loses it, as PX4's sends are lost
+                return
+            if self._client is None:
                 return
             try:
                 self._client.sendall(buf)
@@ -243,12 +309,14 @@ class MavlinkEmulator:
         return time.monotonic() - self._started
 
     def _serve(self) -> None:
-        """Accept a client, take its messages, fly, and send what is due; every ``_TICK_S``."""
+        """Accept a client (TCP), take its messages, fly, and send what is due; every ``_TICK_S``."""
         last = next_heartbeat = time.monotonic()
         while not self._stop.is_set():
-            watched = [self._client] if self._client is not None else [self._listener]
+            watched = [self._udp or self._client or self._listener]
             readable, _, _ = select.select(watched, [], [], _TICK_S)
-            if readable and self._client is None:
+            if readable and self._udp is not None:
+                self._receive_datagrams()
+            elif readable and self._client is None:
                 client, _ = self._listener.accept()
                 client.settimeout(1.0)  # a client that stops reading is dropped, not waited for
                 client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
@@ -260,7 +328,7 @@ class MavlinkEmulator:
             now = time.monotonic()
             self._fly(now - last)
             last = now
-            if self._client is None:
+            if self._client is None and self._udp is None:  # over UDP it talks from boot, as PX4 does
                 continue
             if now >= next_heartbeat:
                 next_heartbeat = now + 1.0
@@ -278,6 +346,26 @@ class MavlinkEmulator:
         if not data:
             self._drop_client()
             return
+        self._parse(data)
+
+    def _receive_datagrams(self) -> None:
+        """The datagrams waiting (a tick's worth): the client host's are parsed, and their source becomes the peer."""
+        for _ in range(_DATAGRAMS_PER_TICK):
+            try:
+                data, source = self._udp.recvfrom(65535)
+            except ConnectionRefusedError:  # an earlier send's port-unreachable, reported here on some systems
+                continue
+            except OSError:  # nothing more waiting
+                return
+            if source[0] != self._client_ip:
+                self.foreign_packets += 1
+                continue
+            if not self._silent():
+                with self._wire:
+                    self.peer = source
+            self._parse(data)
+
+    def _parse(self, data: bytes) -> None:
         if self._silent():
             return
         for msg in self._mav.parse_buffer(data) or []:
@@ -322,6 +410,10 @@ class MavlinkEmulator:
             return mavlink.MAV_RESULT_ACCEPTED
         if c == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             return self._arm(p[0] == 1, p[1] == 21196)
+        if c == mavlink.MAV_CMD_RUN_PREARM_CHECKS:
+            if self._prearm_failure() is not None:
+                self._statustext(f"PreArm: {self._prearm_failure()}")
+            return mavlink.MAV_RESULT_ACCEPTED
         if c == mavlink.MAV_CMD_DO_SET_MODE:
             if not int(p[0]) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return mavlink.MAV_RESULT_UNSUPPORTED
@@ -359,13 +451,19 @@ class MavlinkEmulator:
         if self._offboard_without_setpoints() and not force:
             self._statustext("Arming denied: no offboard signal")
             return mavlink.MAV_RESULT_FAILED
-        if self._elapsed() < self.config.arm_ready_s and not force:
-            reason = "AHRS: waiting for home" if self._elapsed() < self.config.origin_s else "Need Position Estimate"
-            self._statustext(f"PreArm: {reason}")
+        if self._prearm_failure() is not None and not force:
+            px4 = self.flavour.autopilot == mavlink.MAV_AUTOPILOT_PX4
+            self._statustext(f"{'Preflight Fail' if px4 else 'Arm'}: {self._prearm_failure()}")
             return mavlink.MAV_RESULT_FAILED
         self.armed = True
         self._statustext("Arming motors", mavlink.MAV_SEVERITY_INFO)
         return mavlink.MAV_RESULT_ACCEPTED
+
+    def _prearm_failure(self) -> str | None:
+        """Why the pre-arm checks fail now, as ArduPilot words it (None once they pass)."""
+        if self._elapsed() >= self.config.arm_ready_s:
+            return None
+        return "AHRS: waiting for home" if self._elapsed() < self.config.origin_s else "Need Position Estimate"
 
     def _disarm(self) -> None:
         self.armed, self._takeoff_z, self._setpoint = False, None, None
@@ -376,21 +474,25 @@ class MavlinkEmulator:
         return self.flavour.modes[getattr(self.flavour, role)]
 
     def _offboard_without_setpoints(self, mode: int | None = None) -> bool:
-        """PX4: is ``mode`` (the current one by default) OFFBOARD while no set-point came in the last 0.5 s?"""
+        """PX4: is ``mode`` (the current one by default) OFFBOARD with no set-point within ``offboard_loss_s``?"""
         mode = self.mode if mode is None else mode
         return self.flavour.autopilot == mavlink.MAV_AUTOPILOT_PX4 and mode == self._mode_of("setpoints") \
-            and time.monotonic() - self._setpoint_heard >= _OFFBOARD_STREAM_S
+            and time.monotonic() - self._setpoint_heard >= self.config.offboard_loss_s
 
     def _set_mode(self, custom_mode: int) -> int:
         f = self.flavour
         if custom_mode not in f.modes.values():
             return mavlink.MAV_RESULT_UNSUPPORTED
-        if custom_mode in {f.modes[m] for m in f.needs_position} and self._elapsed() < self.config.origin_s:
+        checked = self.armed or f.autopilot == mavlink.MAV_AUTOPILOT_PX4  # ArduPilot: only when armed
+        if custom_mode in {f.modes[m] for m in f.needs_position} and self._elapsed() < self.config.origin_s \
+                and checked:
             self._statustext("Mode change failed: requires position")
             return mavlink.MAV_RESULT_FAILED
         if self._offboard_without_setpoints(custom_mode):
             self._statustext("Switching to Offboard is currently not possible")
             return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        if self._elapsed() < self.config.boot_s:
+            return mavlink.MAV_RESULT_ACCEPTED
         self.mode, self._setpoint = custom_mode, None
         if custom_mode == self._mode_of("land") and self.landed_state != mavlink.MAV_LANDED_STATE_ON_GROUND:
             self._takeoff_z = None
@@ -452,7 +554,7 @@ class MavlinkEmulator:
             command[2] = -np.clip(2.0 * (d.position[2] - ground) + 0.2, 0, climb)
         elif self._setpoint is not None and time.monotonic() - self._setpoint[0] < _SETPOINT_TIMEOUT_S:
             command = self._setpoint[1]
-        lapsed = time.monotonic() - self._setpoint_heard > _OFFBOARD_LOSS_S
+        lapsed = time.monotonic() - self._setpoint_heard > self.config.offboard_loss_s
         if self.flavour.failsafe and self.mode == self._mode_of("setpoints") and lapsed \
                 and self.landed_state == mavlink.MAV_LANDED_STATE_IN_AIR:
             self._statustext("Failsafe enabled: no offboard")
@@ -517,7 +619,9 @@ class MavlinkEmulator:
                                     [millivolts] + [65535] * 9, 1500 if self.armed else 50, -1, -1,
                                     round(self._battery))
         elif name == "SYS_STATUS":
-            mav.sys_status_send(0, 0, 0, 100, round(12600 + 4200 * self._battery / 100), 1500 if self.armed else 50,
-                                round(self._battery), 0, 0, 0, 0, 0, 0)
+            prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+            healthy = prearm if self._prearm_failure() is None else 0
+            mav.sys_status_send(prearm, prearm, healthy, 100, round(12600 + 4200 * self._battery / 100),
+                                1500 if self.armed else 50, round(self._battery), 0, 0, 0, 0, 0, 0)
         elif name == "EXTENDED_SYS_STATE":
             mav.extended_sys_state_send(mavlink.MAV_VTOL_STATE_UNDEFINED, self.landed_state)
