@@ -77,18 +77,23 @@ def topics(path: Path) -> dict[str, list[dict]]:
 def test_the_recorder_flies_the_expert_through_the_guard_and_says_why_sitl_waits(sitl: Sitl, tmp_path: Path) -> None:
     out = tmp_path / "sitl.mcap"
     done = sitl.netns.run([sys.executable, "-m", "mghdata.cli", "record", "--source", "mavlink", "--mavlink-url", URL,
-                           "--camera", "render", "--camera-size", "160x120", "--pilot", "expert", "--episodes", "2",
+                           "--camera", "render", "--pilot", "expert", "--episodes", "3",
                            "--seed", "1", "-o", out], timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     # A fresh SITL fails its pre-arm checks for ~40 s: the wait is printed with the autopilot's own reason.
     assert "pre-arm checks" in done.stderr and "PreArm:" in done.stderr, done.stderr[-3000:]
     log = topics(out)
     ends = [m for m in log[TOPIC_EPISODE] if m["event"] == "end"]
-    assert len(ends) == 2 and Counter(m["outcome"] for m in ends)["success"] >= 1, ends
+    guard_events = log.get(TOPIC_SAFETY_EVENTS, [])
+    assert len(ends) == 3 and Counter(m["outcome"] for m in ends)["success"] >= 1, (ends, guard_events)
     assert len(log[TOPIC_CAMERA]) > 20 and len(log[TOPIC_POSE]) > 20
     kinds = Counter(m["type"] for m in log[TOPIC_EVENTS])
     assert kinds["arm"] >= 1 and kinds["statustext"] >= 1 and kinds["mode"] >= 1, kinds
-    assert not any(m["event"] in ("geofence", "watchdog") for m in log.get(TOPIC_SAFETY_EVENTS, []))
+    # The expert's lapses (seed 1: six steps of full stick at the start of episode 0) can carry it through the
+    # fence in SITL; the guard then lands it and the next episode takes off again.
+    assert not any(m["event"] == "watchdog" for m in guard_events), guard_events
+    for event in (m for m in guard_events if m["event"] == "geofence"):
+        assert event["detail"]["response"] == "land" and ends[event["episode"]]["outcome"] == "safety", guard_events
     assert FlightLogReader(out).recording()["autopilot"] == 3  # MAV_AUTOPILOT_ARDUPILOTMEGA
 
 
