@@ -172,7 +172,8 @@ def test_the_recorder_logs_a_guarded_flight_with_the_rendered_camera(fly: Callab
     assert summary.samples == 6
     messages = list(FlightLogReader(path).messages())
     topics = Counter(m.topic for m in messages)
-    assert topics["/pilot/action"] == 6 and topics["/camera/image"] == 7 and topics["/vehicle/pose"] == 7
+    assert topics["/pilot/action"] == 6 and topics["/vehicle/pose"] == 7
+    assert topics["/camera/image"] > 7  # rendered at 15 fps on the camera's thread, ticks at 5 Hz
     events = [m.json() for m in messages if m.topic == "/mavlink/events"]
     assert {"mode", "arm"} <= {e["type"] for e in events}  # its own words, on their own topic
     assert not any("extras" in m.json() and "mavlink_events" in m.json()["extras"]
@@ -242,7 +243,7 @@ def test_record_source_mavlink_from_the_command_line(tmp_path) -> None:
                                           "-o", str(path)])
     assert result.exit_code == 0, result.output
     topics = Counter(m.topic for m in FlightLogReader(path).messages())
-    assert topics["/pilot/action"] == 3 and topics["/camera/image"] == 4
+    assert topics["/pilot/action"] == 3 and topics["/camera/image"] > 4
 
 
 def test_a_px4_over_udp_flies_an_episode_in_offboard_and_lands(fly: Callable) -> None:

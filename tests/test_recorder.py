@@ -89,7 +89,8 @@ def _wait_for_file(proc: subprocess.Popen, path: Path, min_bytes: int = 20_000) 
             return
         assert proc.poll() is None, proc.stderr.read()
         time.sleep(0.05)
-    raise AssertionError("the recording never started")
+    proc.kill()  # not left recording for ever
+    raise AssertionError(f"the recording never started: {proc.communicate()[1][-2000:]}")
 
 
 @pytest.mark.parametrize("sig,delay,fps", [(signal.SIGINT, 0.3, "5"), (signal.SIGINT, 1.7, "5"),

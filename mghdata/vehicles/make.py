@@ -25,7 +25,8 @@ def make_vehicle(source: str, *, camera_size: tuple[int, int] = (320, 240), came
         from mghdata.vehicles.guard import guarded
         from mghdata.vehicles.mavlink import MavlinkConfig, MavlinkVehicle
 
-        return guarded(MavlinkVehicle(MavlinkConfig(url=mavlink_url, camera=camera, camera_size=camera_size)))
+        return guarded(MavlinkVehicle(MavlinkConfig(url=mavlink_url, camera=camera, camera_size=camera_size,
+                                                    camera_fps=camera_fps)))
     if source != "sim":
         raise BadArgumentError(f"--source {source!r}: vehicles are {', '.join(SOURCES)}")
     from mghdata.quadroom.quad import QuadSpec

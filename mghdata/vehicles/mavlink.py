@@ -27,6 +27,7 @@ reported pose (home at ``room_origin`` in the room, the room's x east), so SITL 
 from __future__ import annotations
 
 import logging
+import math
 import os
 import threading
 import time
@@ -41,9 +42,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from mghdata.errors import BadArgumentError, LinkLostError, VehicleError
 from mghdata.log.mavlink_events import MavlinkEvents, enum_name, is_arming_reason
 from mghdata.quadroom.quad import GRAVITY
-from mghdata.quadroom.room import CameraSpec, RoomRenderer, rotation_from_rpy
-from mghdata.vehicles.base import MAVLINK_EVENTS_KEY, CameraFrame, Observation, RealVehicle
-from mghdata.vehicles.stream_camera import StreamCamera
+from mghdata.quadroom.room import rotation_from_rpy
+from mghdata.vehicles.base import MAVLINK_EVENTS_KEY, Observation, RealVehicle
+from mghdata.vehicles.stream_camera import BackgroundCamera, RenderedCamera, StreamCamera
 
 log = logging.getLogger(__name__)
 
@@ -59,6 +60,12 @@ TELEMETRY = ("ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "HIGHRES_I
              "EXTENDED_SYS_STATE", "SYS_STATUS")
 """What we ask for; ATTITUDE and LOCAL_POSITION_NED must be granted, the rest where the autopilot has them."""
 _REQUIRED = ("ATTITUDE", "LOCAL_POSITION_NED")
+_STATE_MESSAGES = frozenset({"ATTITUDE", "LOCAL_POSITION_NED", "HIGHRES_IMU", "SCALED_IMU"})
+"""What observations are made of: a well-formed frame of these with NaN or infinity in it counts as bad data."""
+
+
+def _finite(msg: mavlink.MAVLink_message) -> bool:
+    return all(math.isfinite(value) for value in msg.to_dict().values() if isinstance(value, float))
 
 
 @dataclass(frozen=True)
@@ -70,9 +77,12 @@ class MavlinkConfig:
     baud: int = 57600
     """Serial links only."""
     camera: str = "none"
-    """``render``: the QuadRoom camera from the reported pose on each observation; ``none``: no frames; anything
-    else is a video stream's URL or path (``rtsp://...``, ``udp://@:5600``, a file) read by :class:`StreamCamera`."""
+    """``render``: the QuadRoom camera from the reported pose (:class:`RenderedCamera`, at ``camera_fps``); ``none``:
+    no frames; anything else is a video stream's URL or path (``rtsp://...``, ``udp://@:5600``, a file) read by
+    :class:`StreamCamera`."""
     camera_size: tuple[int, int] = (320, 240)
+    camera_fps: float = 15.0
+    """``render`` only: frames per second (a stream has its own rate)."""
     room_origin: tuple[float, float, float] = (0.5, 0.0, 0.1)
     """The QuadRoom position (ENU) of the autopilot's local origin, its home: reported positions are the local
     ENU position plus this, so the rendered camera and the safety guard's geofence see the room."""
@@ -172,17 +182,17 @@ class MavlinkVehicle(RealVehicle):
         self._heard_at = -np.inf  # monotonic time of the newest message from the vehicle
         self._eof = False
         self._next_tick = time.monotonic()
-        self._renderer = RoomRenderer() if config.camera == "render" else None
-        self._camera = CameraSpec(*config.camera_size)
-        self._stream: StreamCamera | None = None
+        self._camera: BackgroundCamera | None = None
         self._conn = self._connect()
         self._reader = threading.Thread(target=self._read, name="mavlink-reader", daemon=True)
         try:
             self._reader.start()
             self._discover()
             self._request_telemetry()
-            if config.camera_stream is not None:
-                self._stream = StreamCamera(config.camera_stream, size=config.camera_size)
+            if config.camera == "render":
+                self._camera = RenderedCamera(self._pose, config.camera_size, config.camera_fps)
+            elif config.camera_stream is not None:
+                self._camera = StreamCamera(config.camera_stream, size=config.camera_size)
         except BaseException:
             self.close()
             raise
@@ -241,8 +251,8 @@ class MavlinkVehicle(RealVehicle):
         if self._reader.is_alive():
             self._reader.join()
         self._conn.close()
-        if self._stream is not None:
-            self._stream.close()
+        if self._camera is not None:
+            self._camera.close()
 
     def describe(self) -> dict:
         return {**super().describe(), "mavlink": asdict(self.config), "target": self.target,
@@ -284,8 +294,8 @@ class MavlinkVehicle(RealVehicle):
 
     def _keep(self, msg: mavlink.MAVLink_message) -> None:
         kind = msg.get_type()
-        if kind == "BAD_DATA":
-            self.bad_data += 1
+        if kind == "BAD_DATA" or (kind in _STATE_MESSAGES and not _finite(msg)):
+            self.bad_data += 1  # a NaN position would never trip the guard's geofence
             return
         with self._data:
             if kind == "HEARTBEAT" and self._conn.probably_vehicle_heartbeat(msg):
@@ -546,9 +556,17 @@ class MavlinkVehicle(RealVehicle):
 
     # -- observations ------------------------------------------------------------------------------------
 
+    def _pose(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The reported QuadRoom position and body-to-world rotation, for the rendered camera."""
+        att, local = self._get("ATTITUDE"), self._get("LOCAL_POSITION_NED")
+        if local is None:
+            return None
+        rotation = np.eye(3) if att is None else rotation_from_rpy(*attitude_from_ned(att.roll, att.pitch, att.yaw))
+        return enu_from_ned([local.x, local.y, local.z]) + self.config.room_origin, rotation
+
     def _observation(self, peek: bool = False) -> Observation:
-        """The latest telemetry as an observation; a ``peek`` (our own, while flying to the start) renders nothing
-        and leaves the autopilot's events for the next observation the recorder gets."""
+        """The latest telemetry as an observation; a ``peek`` (our own, while flying to the start) leaves the
+        camera's frames and the autopilot's events for the next observation the recorder gets."""
         age = self._link_age()
         if self._eof or age > self.config.link_timeout_s:
             why = "it closed the connection" if self._eof else f"nothing heard for {min(age, 1e9):.1f} s"
@@ -561,11 +579,7 @@ class MavlinkVehicle(RealVehicle):
         rotation = rotation_from_rpy(*attitude) if attitude is not None else np.eye(3)
         velocity = np.zeros(3) if local is None else rotation.T @ enu_from_ned([local.vx, local.vy, local.vz])
         acceleration = self._acceleration(latest, attitude)
-        frames = []
-        if not peek and self._renderer is not None and position is not None:
-            frames.append(CameraFrame(time.time_ns(), self._renderer.render(self._camera, position, rotation)))
-        elif self._stream is not None:
-            frames = self._stream.take(newest_only=peek)
+        frames = [] if self._camera is None or peek else self._camera.take()
         extras = {"bad_data": self.bad_data, "armed": self._armed()}
         if not peek:
             with self._data:
