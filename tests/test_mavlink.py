@@ -132,10 +132,10 @@ def test_the_wait_for_the_prearm_checks_says_why_then_takeoff_and_velocity_setpo
 
 def test_a_mode_change_lost_while_the_autopilot_boots_is_asked_for_again(
         fly: Callable, caplog: pytest.LogCaptureFixture) -> None:
-    emu, craft = fly(boot_s=3.0)  # SITL acknowledges GUIDED in its first moments, then boots into STABILIZE
+    emu, craft = fly(boot_s=2.0, arm_ready_s=3.0)  # SITL shows GUIDED in its first moments, then boots into STABILIZE
     with caplog.at_level("WARNING", logger="mghdata.vehicles.mavlink"):
         craft.start_episode()
-    assert "refused GUIDED: acknowledged, but its HEARTBEAT still says STABILIZE" in caplog.text
+    assert "left GUIDED (now STABILIZE): asking again" in caplog.text
     assert emu.mode == 4 and emu.armed
 
 

@@ -458,7 +458,8 @@ class MavlinkVehicle(RealVehicle):
                     return
                 reasons = [f"acknowledged, but its HEARTBEAT still says {self._mode_name()}"]
             else:
-                reasons = self._complaints_since(heard) or [f"{enum_name('MAV_RESULT', result)}, no reason given"]
+                unexplained = f"{enum_name('MAV_RESULT', result)} in {self._mode_name()}, no reason given"
+                reasons = self._complaints_since(heard) or [unexplained]
             log.warning("%s refused %s: %s", self._where(), what, "; ".join(reasons))
             if time.monotonic() + self.config.arm_retry_s > deadline:
                 raise VehicleError(f"{self._where()} refused {what} for {self.config.arm_timeout_s:g} s: "
@@ -500,7 +501,11 @@ class MavlinkVehicle(RealVehicle):
 
     def _arm_and_take_off(self, altitude: float) -> int:
         """Arm, then take off: both as one try, since SITL can pass its pre-arm checks and arm a few seconds
-        before its EKF lets it take off, and it disarms again 10 s after an arming without a take-off."""
+        before its EKF lets it take off, and it disarms again 10 s after an arming without a take-off. GUIDED
+        first if the autopilot has left it: SITL finishing its boot can drop a mode it showed a moment before."""
+        if not self._in_mode(ARDUPILOT_MODES["GUIDED"]):
+            log.warning("%s left GUIDED (now %s): asking again", self._where(), self._mode_name())
+            self._enter_mode("GUIDED", ARDUPILOT_MODES["GUIDED"])
         result = self._arm()
         if result != mavlink.MAV_RESULT_ACCEPTED:
             return result

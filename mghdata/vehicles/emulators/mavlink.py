@@ -132,8 +132,8 @@ class MavlinkEmulatorConfig:
     in it are refused, and an OFFBOARD flight falls back to AUTO.LOITER. 0.5 s is the "> 2 Hz" PX4's docs ask
     for; PX4's own default is 1.0 s."""
     boot_s: float = 0.0
-    """Seconds after start in which a mode change is acknowledged and then lost as boot sets the start mode
-    (ArduPilot SITL: its first ~0.1 s, before "ArduPilot Ready")."""
+    """Seconds after start until boot ends by setting the start mode again: a mode change before then is
+    acknowledged and shown, then lost (ArduPilot SITL: its first moments, before "ArduPilot Ready")."""
     origin_s: float = 0.0
     """Seconds after start before the EKF origin is set: LOCAL_POSITION_NED and GUIDED wait for it (SITL: ~18)."""
     arm_ready_s: float = 0.0
@@ -177,6 +177,7 @@ class MavlinkEmulator:
         self.armed = False
         self.mode = self.flavour.modes[self.flavour.start]
         """The custom mode, in the autopilot's own numbers."""
+        self._booted = self.config.boot_s <= 0
         self.landed_state = mavlink.MAV_LANDED_STATE_ON_GROUND
         self.bad_data = 0
         self.messages_received = 0
@@ -491,8 +492,6 @@ class MavlinkEmulator:
         if self._offboard_without_setpoints(custom_mode):
             self._statustext("Switching to Offboard is currently not possible")
             return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-        if self._elapsed() < self.config.boot_s:
-            return mavlink.MAV_RESULT_ACCEPTED
         self.mode, self._setpoint = custom_mode, None
         if custom_mode == self._mode_of("land") and self.landed_state != mavlink.MAV_LANDED_STATE_ON_GROUND:
             self._takeoff_z = None
@@ -573,6 +572,8 @@ class MavlinkEmulator:
     # -- telemetry -----------------------------------------------------------------------------------
 
     def _heartbeat(self) -> None:
+        if not self._booted and self._elapsed() >= self.config.boot_s:
+            self.mode, self._booted = self.flavour.modes[self.flavour.start], True
         base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
         if self.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
