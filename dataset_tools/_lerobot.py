@@ -10,21 +10,12 @@ from mghdata.lerobot.folder import LeRobotFolder
 
 def open_lerobot(root: str | Path):
     """A ``LeRobotDataset`` for ``root``, after our own checks give any damage a clear name."""
-    import datasets
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    datasets.disable_progress_bars()
     folder = LeRobotFolder(root)
     if not folder.is_v3:
         raise BadInputError(
             f"is LeRobot {folder.version}; this edit needs v3.0 (convert it with "
             "`mghdata convert DATASET --to mcap` and back)", folder.root)
-    folder.check_files()
-    try:
-        return LeRobotDataset(folder.info.get("repo_id") or f"local/{folder.root.name}", root=folder.root,
-                              video_backend="pyav")
-    except Exception as exc:  # lerobot raises many kinds on damaged folders
-        raise BadInputError(f"lerobot cannot open it ({exc.__class__.__name__}: {exc})", folder.root) from None
+    return folder.open_lerobot()
 
 
 def transitions_per_episode(dataset) -> dict[int, int]:

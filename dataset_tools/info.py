@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mghdata.errors import damaged_input
 from mghdata.lerobot.folder import LeRobotFolder
 from mghdata.log.reader import FlightLogReader
 from mghdata.log.schemas import TOPIC_ACTION, TOPIC_DETECTION, TOPIC_EPISODE
@@ -31,7 +32,7 @@ def mcap_info(path: str | Path) -> dict:
         if msg.topic == TOPIC_EPISODE and msg.schema_name == "mghdata.Episode":
             body = msg.json()
             if body.get("event") == "end":
-                outcomes[body.get("outcome", "unknown")] += 1
+                outcomes[str(body.get("outcome", "unknown"))] += 1
     summary = {
         "kind": "mcap", "path": str(path), "messages": sum(counts.values()),
         "duration_s": 0.0 if start is None else (end - start) / 1e9,
@@ -74,13 +75,13 @@ def _episode_successes(folder: LeRobotFolder) -> dict[int, bool]:
     """Whether each episode reached success, from the parquet columns alone (no images)."""
     import pyarrow.parquet as pq
 
-    files = sorted((folder.root / "data").rglob("*.parquet"))
     success: dict[int, bool] = {}
-    for f in files:
-        table = pq.read_table(f, columns=["episode_index", "next.success"]).to_pydict()
-        for episode, flag in zip(table["episode_index"], table["next.success"]):
-            flag = flag[0] if isinstance(flag, list) else flag
-            success[episode] = success.get(episode, False) or bool(flag)
+    for f in folder.data_files():
+        with damaged_input(f, "unreadable parquet file"):
+            table = pq.read_table(f, columns=["episode_index", "next.success"]).to_pydict()
+            for episode, flag in zip(table["episode_index"], table["next.success"]):
+                flag = flag[0] if isinstance(flag, list) and flag else flag
+                success[episode] = success.get(episode, False) or bool(flag)
     return success
 
 

@@ -13,30 +13,36 @@ from pathlib import Path
 import numpy as np
 
 from dataset_tools._lerobot import open_lerobot
-from mghdata.errors import BadInputError
-from mghdata.lerobot.bridge import IMAGE_KEY
+from mghdata.errors import BadInputError, damaged_input
+from mghdata.lerobot.bridge import IMAGE_KEY, NOT_A_FLIGHT_LOG
 from mghdata.lerobot.folder import LeRobotFolder
 from mghdata.log.copy import copy_log
 from mghdata.log.reader import FlightLogReader, LogMessage, decode_image
 from mghdata.log.schemas import TOPIC_CAMERA, TOPIC_DETECTION
-from mghdata.outputs import staged_output
+from mghdata.outputs import check_output, staged_output
 from mghdata.quadroom.target import DESIRED_GOAL, TargetDetector, goal_reached
 
 _LABELS = ("observation.achieved_goal", "next.reward", "next.success", "next.done")
 
 
 def relabel(path: str | Path, out: str | Path, overwrite: bool = False) -> dict:
+    check_output(out, overwrite, inputs=[path])  # before every frame is re-detected, not after
     return (relabel_dataset if Path(path).is_dir() else relabel_log)(path, out, overwrite)
 
 
 def relabel_log(path: str | Path, out: str | Path, overwrite: bool = False) -> dict:
     reader = FlightLogReader(path)
-    desired = np.asarray(reader.recording().get("desired_goal", DESIRED_GOAL), np.float32)
+    with damaged_input(reader.path, NOT_A_FLIGHT_LOG):
+        desired = np.asarray(reader.recording().get("desired_goal", DESIRED_GOAL), np.float32).reshape(4)
     detector = TargetDetector()
     latest: list[bytes] = []
     changed = [0, 0]  # labels rewritten, of which success flipped
 
     def rewrite(msg: LogMessage) -> bytes:
+        with damaged_input(reader.path, NOT_A_FLIGHT_LOG):
+            return relabelled(msg)
+
+    def relabelled(msg: LogMessage) -> bytes:
         if msg.topic == TOPIC_CAMERA:
             latest[:] = [msg.image_bytes()]
         elif msg.topic == TOPIC_DETECTION and latest:
@@ -51,7 +57,7 @@ def relabel_log(path: str | Path, out: str | Path, overwrite: bool = False) -> d
             return json.dumps(new, separators=(",", ":")).encode()
         return msg.data
 
-    with staged_output(out, overwrite) as staging:
+    with staged_output(out, overwrite, inputs=[path]) as staging:
         copy_log(reader, staging, rewrite)
     return {"labels": changed[0], "success_changed": changed[1], "path": str(out)}
 
@@ -80,7 +86,7 @@ def relabel_dataset(path: str | Path, out: str | Path, overwrite: bool = False) 
         columns["next.done"].append((next_success | (old_done & ~old_success))[:, None])
         flipped += int(np.sum(next_success != old_success))
     values = {k: (_rows(np.concatenate(v)), features[k]) for k, v in columns.items()}
-    with staged_output(out, overwrite) as staging:
+    with staged_output(out, overwrite, inputs=[path]) as staging:
         stripped = staging.with_name(staging.name + ".stripped")
         shutil.rmtree(stripped, ignore_errors=True)
         try:

@@ -8,7 +8,7 @@ import numpy as np
 
 from dataset_tools._lerobot import open_lerobot, transitions_per_episode
 from mghdata.errors import BadArgumentError
-from mghdata.outputs import staged_output
+from mghdata.outputs import check_output, staged_output
 
 
 def choose_episodes(lengths: dict[int, int], samples: int, seed: int) -> list[int]:
@@ -27,6 +27,7 @@ def subsample(root: str | Path, out: str | Path, samples: int, seed: int = 0, ov
 
     if samples <= 0:
         raise BadArgumentError(f"--samples must be positive, got {samples}")
+    check_output(out, overwrite, inputs=[root])  # before the dataset is read, not after
     dataset = open_lerobot(root)
     lengths = transitions_per_episode(dataset)
     available = sum(lengths.values())
@@ -36,7 +37,7 @@ def subsample(root: str | Path, out: str | Path, samples: int, seed: int = 0, ov
     if not keep:
         raise BadArgumentError(f"{root}: no episode is as short as {samples} samples")
     drop = [e for e in lengths if e not in keep]
-    with staged_output(out, overwrite) as staging:
+    with staged_output(out, overwrite, inputs=[root]) as staging:
         if drop:
             delete_episodes(dataset, drop, output_dir=staging, repo_id=f"mghdata/{Path(out).name}")
         else:

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mghdata.lerobot.bridge import IMAGE_KEY, quad_features
+from mghdata.errors import BadInputError, damaged_input
+from mghdata.lerobot.bridge import IMAGE_KEY, NOT_A_FLIGHT_LOG, quad_features
 from mghdata.lerobot.folder import LeRobotFolder
 from mghdata.log.reader import FlightLogReader
 from mghdata.log.schemas import (
@@ -42,20 +43,21 @@ def validate_log(path: str | Path) -> list[str]:
     cut_short: set[int] = set()
     last_time: dict[str, int] = {}
     first_image = None
-    for msg in reader.messages():
-        if msg.log_time_ns < last_time.get(msg.topic, -1):
-            problems.append(f"{msg.topic}: log time goes backwards at {msg.log_time_ns} ns")
-        last_time[msg.topic] = msg.log_time_ns
-        if msg.topic == TOPIC_CAMERA and first_image is None:
-            first_image = msg
-        elif msg.topic == TOPIC_EPISODE:
-            body = msg.json()
-            events[body["episode"]].append(body["event"])
-            if body["event"] == "end" and body.get("outcome") in CUT_SHORT:
-                cut_short.add(body["episode"])
-        elif msg.topic in (TOPIC_STATE, TOPIC_ACTION, TOPIC_DETECTION):
-            body = msg.json()
-            per_episode[body["episode"]][msg.topic].append(body["step"])
+    with damaged_input(reader.path, NOT_A_FLIGHT_LOG):  # a message without the fields of its topic
+        for msg in reader.messages():
+            if msg.log_time_ns < last_time.get(msg.topic, -1):
+                problems.append(f"{msg.topic}: log time goes backwards at {msg.log_time_ns} ns")
+            last_time[msg.topic] = msg.log_time_ns
+            if msg.topic == TOPIC_CAMERA and first_image is None:
+                first_image = msg
+            elif msg.topic == TOPIC_EPISODE:
+                body = msg.json()
+                events[int(body["episode"])].append(str(body["event"]))
+                if body["event"] == "end" and body.get("outcome") in CUT_SHORT:
+                    cut_short.add(int(body["episode"]))
+            elif msg.topic in (TOPIC_STATE, TOPIC_ACTION, TOPIC_DETECTION):
+                body = msg.json()
+                per_episode[int(body["episode"])][msg.topic].append(body["step"])
     if RECORDING_METADATA not in reader.metadata:
         if not per_episode:
             return problems  # not one of our logs: readable end to end is all we ask
@@ -72,7 +74,7 @@ def validate_log(path: str | Path) -> list[str]:
     if first_image is not None:
         try:
             first_image.image()
-        except ValueError:
+        except (ValueError, BadInputError):
             problems.append(f"{TOPIC_CAMERA}: the first frame does not decode")
     for episode, topics in sorted(per_episode.items()):
         states, actions, labels = (topics[t] for t in (TOPIC_STATE, TOPIC_ACTION, TOPIC_DETECTION))
@@ -102,7 +104,7 @@ def validate_dataset(path: str | Path) -> list[str]:
     lengths = folder.episode_lengths()
     if sum(lengths.values()) != folder.info.get("total_frames", sum(lengths.values())):
         problems.append(f"info.json says {folder.info['total_frames']} frames, episodes sum to {sum(lengths.values())}")
-    files = sorted((folder.root / "data").rglob("*.parquet"))
+    files = folder.data_files()
     rows: dict[int, int] = defaultdict(int)
     for f in files:
         try:

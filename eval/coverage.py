@@ -29,7 +29,7 @@ from eval.report import html_page, html_table, pyplot
 from mghdata.coverage.env import CoverageEnv
 from mghdata.coverage.log import CoveragePilot, baseline_pilot
 from mghdata.errors import BadInputError
-from mghdata.outputs import staged_output
+from mghdata.outputs import check_output, staged_output
 from train.discrete import TEST_TRACE_SEED, DiscretePolicy, checkpoints_of
 
 SINR_GRID = np.linspace(-30, 70, 401)
@@ -204,8 +204,9 @@ def write_report(metrics: dict, out: Path) -> Path:
 def eval_coverage(runs: list[Path], output: Path, greedy: bool = True, greedy_runs: int = 10,
                   overwrite: bool = False) -> dict:
     """Evaluate, then write ``report.html``, ``metrics.json`` and the PNGs into ``output``."""
+    check_output(output, overwrite, inputs=runs)  # before the evaluation, not after it
     metrics = evaluate([Path(r) for r in runs], greedy=greedy, greedy_runs=greedy_runs)
-    with staged_output(output, overwrite) as out:
+    with staged_output(output, overwrite, inputs=runs) as out:
         out.mkdir(parents=True)
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=str))
         write_report(metrics, out)

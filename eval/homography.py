@@ -21,26 +21,31 @@ from __future__ import annotations
 import hashlib
 import threading
 from dataclasses import asdict, dataclass
+from typing import Annotated
 
 import cv2
 import numpy as np
 
 from mghdata.parallel import map_in_threads
+from mghdata.schema import Bounds, PositiveFloat, check_config
 
 
 @dataclass(frozen=True)
 class HomographyConfig:
-    tau: float = 3.0
+    tau: PositiveFloat = 3.0
     """Reprojection error (pixels of the original frame) that counts as completely wrong."""
-    min_inliers: int = 10
+    min_inliers: Annotated[int, Bounds(4)] = 10
     """Inliers a homography needs before it means anything (RANSAC fits 4-6 matches exactly)."""
-    upscale: int = 1
+    upscale: Annotated[int, Bounds(1, 16)] = 1
     """Upscale frames by this factor (bicubic) before SIFT: 2 or 4 help where SIFT finds too few
     keypoints at 64x64 (real footage with less texture); 1 suits the QuadRoom."""
-    ratio: float = 0.75
+    ratio: Annotated[float, Bounds(0, 1, low_open=True)] = 0.75
     """Lowe's ratio test for matches."""
-    ransac_threshold: float = 3.0
+    ransac_threshold: PositiveFloat = 3.0
     """RANSAC inlier threshold in pixels of the original frame."""
+
+    def __post_init__(self) -> None:
+        check_config(self)
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ import yaml
 
 from eval.report import html_page, html_table, pyplot
 from mghdata.errors import BadInputError
-from mghdata.outputs import staged_output
+from mghdata.outputs import check_output, staged_output
 from mghdata.tactical.vec_env import TacticalVecEnv, first_episodes
 from train.tactical_policy import TacticalPolicyPilot, load_policy
 
@@ -180,8 +180,9 @@ def write_report(metrics: dict, out: Path) -> Path:
 def eval_tactical(runs: list[Path], output: Path, episodes: int = 100, seed: int = HELD_OUT_SEED,
                   smoothing: int = 20, deterministic: bool = False, overwrite: bool = False) -> dict:
     """Evaluate, then write ``report.html``, ``metrics.json`` and the PNGs into ``output``."""
+    check_output(output, overwrite, inputs=runs)  # before the evaluation, not after it
     metrics = evaluate(runs, episodes, seed, smoothing, deterministic)
-    with staged_output(output, overwrite) as out:
+    with staged_output(output, overwrite, inputs=runs) as out:
         out.mkdir(parents=True)
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
         write_report(metrics, out)

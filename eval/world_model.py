@@ -23,7 +23,7 @@ from eval.homography import HomographyConfig, HomographyScorer, summarise
 from eval.report import write_report
 from mghdata.errors import BadInputError
 from mghdata.lerobot.transitions import Transitions, load_transitions
-from mghdata.outputs import check_output, remove_path
+from mghdata.outputs import check_output, staged_output
 from train.gan import GanConfig, split_episodes
 from train.world_model import WorldModel
 
@@ -130,8 +130,7 @@ def _check_frames(model: WorldModel, data: Transitions, model_path: str | Path, 
 def eval_homography(world_models: list[str | Path], dataset: str | Path, out: str | Path, pairs: int = 500,
                     horizon: int = 5, cfg: HomographyConfig | None = None, overwrite: bool = False) -> dict:
     """Evaluate one or more world models on one dataset; writes report.html, metrics.json, PNGs."""
-    out = Path(out)
-    remove_path(check_output(out, overwrite))
+    out = check_output(out, overwrite, inputs=[*world_models, dataset])  # before the evaluation, not after it
     data = load_transitions(dataset)
     scorer = HomographyScorer(cfg or HomographyConfig())
     results = {}
@@ -139,12 +138,13 @@ def eval_homography(world_models: list[str | Path], dataset: str | Path, out: st
         model = WorldModel.load(path)
         _check_frames(model, data, path, dataset)
         results[str(path)] = evaluate(model, data, pairs, horizon, scorer=scorer)
-    out.mkdir(parents=True)
     metrics = {"dataset": str(dataset), "homography_config": asdict(scorer.cfg),
                "references": references(data, pairs, scorer=scorer),
                "models": {k: v["figures"] for k, v in results.items()}}
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
-    write_report(out, "World-model fidelity", metrics, {k: v["examples"] for k, v in results.items()})
+    with staged_output(out, overwrite, inputs=[*world_models, dataset]) as staging:
+        staging.mkdir(parents=True)
+        (staging / "metrics.json").write_text(json.dumps(metrics, indent=2))
+        write_report(staging, "World-model fidelity", metrics, {k: v["examples"] for k, v in results.items()})
     return metrics
 
 

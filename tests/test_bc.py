@@ -131,7 +131,7 @@ def test_cgf_commands_end_to_end(bc_run: Path, tmp_path: Path, cgf_dataset: Path
 
 @pytest.mark.parametrize("args,message", [
     (["train", "ppo", "--init", "nowhere", "-o", "OUT"], "no such run folder"),
-    (["train", "ppo", "--algo", "three-worker", "-o", "OUT"], "--algo must be one of"),
+    (["train", "ppo", "--algo", "three-worker", "-o", "OUT"], "--algo: expected one of"),
     (["train", "ppo", "--resume", "-o", "OUT"], "not a run folder"),
     (["eval", "tactical", "nowhere", "-o", "OUT"], "no such run folder"),
     (["record", "--source", "tactical", "--pilot", "policy:nowhere", "--episodes", "1", "-o", "OUT.mcap"],

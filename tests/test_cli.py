@@ -51,8 +51,8 @@ def test_png_named_mcap(capsys: pytest.CaptureFixture, tmp_path: Path) -> None:
 
 
 def test_truncated_log(capsys: pytest.CaptureFixture, sim_log: Path, tmp_path: Path) -> None:
-    cut = tmp_path / "cut.mcap"
-    cut.write_bytes(sim_log.read_bytes()[:40_000])
+    cut, data = tmp_path / "cut.mcap", sim_log.read_bytes()
+    cut.write_bytes(data[: len(data) * 2 // 3])  # a cut after complete chunks (a 40 KB stub has none to salvage)
     code, _, err = run(capsys, "convert", str(cut), "--to", "lerobot", "-o", str(tmp_path / "ds"))
     assert_one_line_error(code, err, "cut.mcap", "truncated", "recover")
     code, out, _ = run(capsys, "dataset", "recover", str(cut), "-o", str(tmp_path / "fixed.mcap"))

@@ -38,7 +38,7 @@ def test_a_config_file_refuses_unknown_keys_and_wrong_types(tmp_path: Path) -> N
     with pytest.raises(BadArgumentError, match="unknown settings lr, stpes"):
         read_config(Toy, config)
     config.write_text(yaml.safe_dump({"steps": "five"}))
-    with pytest.raises(BadArgumentError, match="steps must be int"):
+    with pytest.raises(BadArgumentError, match="c.yaml: steps: expected an integer, got .five."):
         read_config(Toy, config)
     config.write_text(yaml.safe_dump({"steps": 5, "rate": 1, "hidden": [4], "name": None, "provenance": {}}))
     assert build_config(Toy, config, {"steps": None, "rate": 0.25}, output="o") == Toy("o", 5, 0.25, (4,), None)

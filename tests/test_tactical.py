@@ -62,7 +62,8 @@ def test_bad_scenarios_name_every_problem(tmp_path):
                         {"name": "b", "side": "red", "platform": "Zeppelin", "behaviour": IDLE}]}
     with pytest.raises(BadInputError) as err:
         scenario_from_dict(bad)
-    assert "side must be" in str(err.value) and "Zeppelin" in str(err.value) and "intelligent" in str(err.value)
+    message = str(err.value)
+    assert "a.side: expected one of" in message and "Zeppelin" in message and "intelligent" in message
     typo = {"entities": [{"name": "a", "side": "blue", "platform": "F-16", "behaviour": IDLE, "intelligent": True,
                           "start": {"heading": 90}}], "max_step": 10}
     with pytest.raises(BadInputError) as err:

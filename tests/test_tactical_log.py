@@ -21,6 +21,8 @@ from mghdata.log.reader import FlightLogReader
 from mghdata.log.schemas import (
     TOPIC_ACTION,
     TOPIC_EPISODE,
+    TOPIC_SCENE,
+    TOPIC_SCENE_SENSORS,
     TOPIC_TACTICAL_ENTITIES,
     TOPIC_TACTICAL_EVENTS,
     TOPIC_TACTICAL_IMAGE,
@@ -51,8 +53,9 @@ def _by_episode(path: Path) -> tuple[dict, dict[int, Counter], list]:
     for msg in reader.messages():
         assert msg.log_time_ns >= last_time.get(msg.topic, 0), msg.topic
         last_time[msg.topic] = msg.log_time_ns
-        if msg.topic == TOPIC_TACTICAL_IMAGE:
-            assert msg.schema_name == "foxglove.CompressedImage"
+        if msg.topic in (TOPIC_TACTICAL_IMAGE, TOPIC_SCENE, TOPIC_SCENE_SENSORS):   # Foxglove's, no episode field
+            assert msg.schema_name == ("foxglove.CompressedImage" if msg.topic == TOPIC_TACTICAL_IMAGE
+                                       else "foxglove.SceneUpdate")
             counts[episode_events[-1]["episode"]][msg.topic] += 1
             continue
         body = msg.json()
@@ -75,6 +78,7 @@ def test_record_logs_every_topic_with_consistent_counts(tactical_log: Path) -> N
         n, c = end["steps"], counts[end["episode"]]
         assert end["outcome"] in ("win", "draw", "loss", "timeout") and n > 0
         assert c[TOPIC_TACTICAL_ENTITIES] == n + 1 and c[TOPIC_TACTICAL_IMAGE] == n + 1
+        assert c[TOPIC_SCENE] == c[TOPIC_SCENE_SENSORS] == n + 1
         assert c[TOPIC_TACTICAL_OBSERVATION] == 2 * (n + 1)
         assert c[TOPIC_ACTION] == c[TOPIC_TACTICAL_REWARD] == 2 * n
     assert sum(c[TOPIC_TACTICAL_EVENTS] for c in counts.values()) > 0
@@ -285,6 +289,7 @@ def test_cli_records_a_tactical_log(capsys: pytest.CaptureFixture, tmp_path: Pat
     recording, counts, _ = _by_episode(out)
     assert recording["pilot"] == "random" and recording["max_steps"] == 10
     assert all(c[TOPIC_TACTICAL_IMAGE] == 3 for c in counts.values())   # steps 0, 5 and the last (10)
+    assert all(c[TOPIC_SCENE] == c[TOPIC_SCENE_SENSORS] == 3 for c in counts.values())   # the 3-D view with them
 
 
 def test_cli_bad_inputs_are_one_line_errors(capsys: pytest.CaptureFixture, tmp_path: Path) -> None:

@@ -159,7 +159,7 @@ class ParameterServer:
 
     def close(self) -> None:
         """Close the run folder's files without finishing it (training failed or was stopped)."""
-        self.run.run.close()
+        self.run.run.close(failed=True)
 
     def finish(self, wall_time_s: float) -> str:
         """Close the run; ``wall_time_s`` is the driver's, start-up of the workers included."""
@@ -264,9 +264,14 @@ def run_async(cfg: RLConfig, worker_cls: Callable[[RLConfig, int, int], Worker],
         threads = [threading.Thread(target=work, args=(i,), daemon=True) for i in range(cfg.workers)]
         for t in threads:
             t.start()
-        _wait(lambda: server.progress(), lambda: any(t.is_alive() for t in threads), cfg, progress, resumed_at)
-        for t in threads:
-            t.join()
+        try:
+            _wait(lambda: server.progress(), lambda: any(t.is_alive() for t in threads), cfg, progress, resumed_at)
+            for t in threads:
+                t.join()
+        except BaseException:  # Ctrl-C, SIGTERM: the workers stop at their next push, the run folder is closed
+            server.abort()
+            server.close()
+            raise
         if errors:
             server.close()
             raise errors[0]

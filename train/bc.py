@@ -18,13 +18,15 @@ import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated, Literal
 
 import numpy as np
 import torch
 
-from mghdata.errors import BadArgumentError, BadInputError
+from mghdata.errors import BadInputError
 from mghdata.lerobot.folder import LeRobotFolder
 from mghdata.outputs import check_output
+from mghdata.schema import Bounds, Device, PositiveFloat, PositiveInt, Seed, check_config
 from mghdata.tactical.actions import TacticalLayout
 from train.progress import episode_progress
 from train.run import Run, torch_device
@@ -38,30 +40,24 @@ class BCConfig:
     dataset: str
     """LeRobot dataset converted from a tactical log (the rule-based F-16s)."""
     output: str
-    heads: str = "four-worker"
+    heads: Literal[ALGOS] = "four-worker"
     """``four-worker`` (one head per tactical group, as the paper clones) or ``hybrid`` (one tactical head)."""
-    epochs: int = 30
+    epochs: PositiveInt = 30
     """Passes over the training engagements."""
-    batch_size: int = 512
-    lr: float = 1e-3
-    hidden: tuple[int, ...] = (64, 64)
-    std: float = 0.3
-    val_fraction: float = 0.1
+    batch_size: PositiveInt = 512
+    lr: PositiveFloat = 1e-3
+    hidden: tuple[PositiveInt, ...] = (64, 64)
+    std: PositiveFloat = 0.3
+    val_fraction: Annotated[float, Bounds(0, 1, high_open=True)] = 0.1
     """Engagements held out for validation."""
-    seed: int = 0
+    seed: Seed = 0
     """Seeds numpy and torch: the same seed trains the same run on the same machine."""
-    device: str = "cpu"
+    device: Device = "cpu"
     """cpu, cuda or auto (the network is a small MLP: the CPU is usually as fast)."""
-    threads: int = 2
+    threads: PositiveInt = 2
 
     def __post_init__(self) -> None:
-        self.hidden = tuple(int(h) for h in self.hidden)
-        if self.heads not in ALGOS:
-            raise BadArgumentError(f"--heads must be one of {', '.join(ALGOS)}, not {self.heads!r}")
-        if self.epochs < 1 or self.batch_size < 1 or not 0 <= self.val_fraction < 1:
-            raise BadArgumentError("--epochs and --batch-size must be at least 1, --val-fraction in [0, 1)")
-        if self.device not in ("auto", "cpu", "cuda"):
-            raise BadArgumentError(f"--device must be auto, cpu or cuda, got {self.device!r}")
+        check_config(self)
 
 
 @dataclass
@@ -186,7 +182,7 @@ def train(cfg: BCConfig, overwrite: bool = False, resume: bool = False, progress
     start, best, last, wall = 0, float("inf"), {}, 0.0
     with Run(cfg, overwrite=overwrite, resume=resume, inputs={"dataset": cfg.dataset},
              provenance={"scenario": data.scenario, "samples": len(data), "train_samples": int(len(train_rows)),
-                         "val_samples": int(len(val_rows))}) as run:
+                         "val_samples": int(len(val_rows))}, budget="epochs") as run:
         if resume:
             state = run.load_trainer(device)
             run.restore(state, model=model, optimiser=optimiser)

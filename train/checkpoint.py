@@ -23,6 +23,16 @@ def _first_line(exc: BaseException) -> str:
     return (str(exc).splitlines() or [exc.__class__.__name__])[0][:160]
 
 
+def _refusal(exc: BaseException) -> str:
+    """Why ``torch.load(weights_only=True)`` refused a file, in a phrase: its long explanation of the
+    ``weights_only`` default comes first, the fact (the Python object the file asked for) later."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    if lines and lines[0].startswith("Weights only load failed"):
+        fact = next((line for line in lines[1:] if "GLOBAL" in line or "Unsupported" in line), "")
+        return f"it asks for Python objects, not only tensors: {fact[:140]}" if fact else "it asks for Python objects"
+    return _first_line(exc)
+
+
 def save_weights(path: str | Path, tensors: dict[str, torch.Tensor], sidecar: dict) -> Path:
     """``tensors`` to ``path`` (.safetensors) and ``sidecar`` to the .json beside it."""
     from safetensors.torch import save_file
@@ -93,7 +103,7 @@ def load_trainer(path: str | Path, device: str | torch.device = "cpu") -> dict:
     try:
         state = torch.load(path, weights_only=True, map_location=device)
     except Exception as exc:  # noqa: BLE001 - torch raises many kinds for a bad file; all mean "cannot resume"
-        raise BadInputError(f"cannot be resumed: its trainer checkpoint is damaged or unsafe ({_first_line(exc)})",
+        raise BadInputError(f"cannot be resumed: its trainer checkpoint is damaged or unsafe ({_refusal(exc)})",
                             path) from None
     if not isinstance(state, dict):
         raise BadInputError("cannot be resumed: its trainer checkpoint is not a mapping", path)

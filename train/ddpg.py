@@ -19,30 +19,34 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from mghdata.schema import Discount, NonNegativeFloat, PositiveFloat, PositiveInt, Probability, check_config
 from train.her import HerConfig, episode_bounds, relabel
 from train.nets import mlp
 
 
 @dataclass(frozen=True)
 class DDPGConfig:
-    gamma: float = 0.98
-    tau: float = 0.05
+    gamma: Discount = 0.98
+    tau: Discount = 0.05
     """Soft target update rate (HER paper: polyak 0.95)."""
-    actor_lr: float = 1e-3
-    critic_lr: float = 1e-3
-    batch_size: int = 256
-    hidden: tuple[int, ...] = (256, 256)
-    exploration_noise: float = 0.2
+    actor_lr: PositiveFloat = 1e-3
+    critic_lr: PositiveFloat = 1e-3
+    batch_size: PositiveInt = 256
+    hidden: tuple[PositiveInt, ...] = (256, 256)
+    exploration_noise: NonNegativeFloat = 0.2
     """Gaussian action noise (std, in action units) while collecting."""
-    random_action_prob: float = 0.2
+    random_action_prob: Probability = 0.2
     """Chance of a uniformly random action while collecting (HER paper: 0.3)."""
-    action_l2: float = 1.0
+    action_l2: NonNegativeFloat = 1.0
     """Penalty on the actor's squared actions (HER paper)."""
-    bc_weight: float = 0.0
+    bc_weight: NonNegativeFloat = 0.0
     """Behaviour-cloning term on demonstration rows (Nair et al. 2018; ``update``'s ``q_filter``); 0 is plain DDPG."""
-    policy_average: float = 0.0
+    policy_average: Probability = 0.0
     """Rate of ``actor_average``, an exponential moving average of the actor's weights (a running mean until
     1/updates falls below it); 0 makes ``actor_average`` the actor itself."""
+
+    def __post_init__(self) -> None:
+        check_config(self)
 
 
 class DDPG:

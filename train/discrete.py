@@ -14,13 +14,25 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import gymnasium as gym
 import numpy as np
 import torch
 from torch import nn
 
+from mghdata.coverage.env import REWARDS
 from mghdata.errors import BadArgumentError, BadInputError
+from mghdata.schema import (
+    Device,
+    Discount,
+    NonNegativeFloat,
+    PositiveFloat,
+    PositiveInt,
+    Probability,
+    Seed,
+    check_config,
+)
 from train.checkpoint import load_sidecar, load_state, load_weights, save_weights
 from train.nets import mlp
 from train.run import Run, torch_device
@@ -36,77 +48,65 @@ WHAT = "RL policy"
 
 @dataclass
 class RLConfig:
-    algo: str
+    algo: Literal[ALGOS]
     """a2c, a3c or adqn."""
     output: str
     """Run folder."""
     env: str = "coverage"
     """``coverage`` or a gymnasium env id with discrete actions (e.g. CartPole-v1)."""
-    uavs: int = 4
+    uavs: PositiveInt = 4
     """Coverage: number of UAV base stations (the joint action space is 5**uavs)."""
-    reward: str = "sinr"
+    reward: Literal[REWARDS] = "sinr"
     """Coverage: ``sinr`` (mean user SINR dB, the dissertation's) or ``li2019`` (the original's)."""
     env_options: dict = field(default_factory=dict)
     """Extra env settings (coverage: any CoverageConfig field, e.g. grid_size)."""
-    episodes: int = 1000
+    episodes: PositiveInt = 1000
     """Training episodes over all workers together (the unit of --steps for these stages)."""
-    lr: float = 1e-4
+    lr: PositiveFloat = 1e-4
     """Adam's learning rate (Table 5.1)."""
-    lr_schedule: str = "constant"
+    lr_schedule: Literal["constant", "linear"] = "constant"
     """``constant``, or ``linear``: annealed to 0 over the episodes (Mnih et al. 2016; steadies the final policy)."""
-    gamma: float = 0.9
+    gamma: Discount = 0.9
     """Discount factor (Table 5.1)."""
-    workers: int = 16
+    workers: PositiveInt = 16
     """Parallel environments (A2C) or asynchronous workers (A3C, ADQN)."""
-    max_grad_norm: float = 1.0
+    max_grad_norm: PositiveFloat = 1.0
     """Gradients are clipped to this global norm before each update (Table 5.1)."""
-    update_every: int = 50
+    update_every: PositiveInt = 50
     """Steps between gradient updates (A2C/A3C: the n of the n-step return; ADQN: T_update)."""
-    hidden: tuple[int, ...] = (100, 100)
+    hidden: tuple[PositiveInt, ...] = (100, 100)
     """Hidden widths of each MLP (actor, critic, Q; §5.2: 2x100)."""
     factored: bool = False
     """Coverage: predict per-UAV move logits / Q terms and sum them into the joint ones (5n outputs instead
     of 5**n; not in the dissertation, which uses one output per joint action)."""
-    entropy_coef: float = 0.01
+    entropy_coef: NonNegativeFloat = 0.01
     """Entropy bonus of the actor-critics (not in Table 5.1; OpenAI baselines' A2C default)."""
-    target_update: int = 1000
+    target_update: PositiveInt = 1000
     """ADQN: global steps between target-network copies (T_target; the dissertation gives no value)."""
-    q_loss: str = "mse"
+    q_loss: Literal["mse", "huber"] = "mse"
     """ADQN: ``mse`` (Algorithm 3's squared error) or ``huber`` (DQN's error clipping, Mnih et al. 2015)."""
-    epsilon_finals: tuple[float, ...] = (0.1, 0.01, 0.5)
+    epsilon_finals: tuple[Probability, ...] = (0.1, 0.01, 0.5)
     """ADQN: each worker anneals epsilon from 1 to one of these, by worker index (Mnih et al. 2016)."""
-    epsilon_decay: float = 0.5
+    epsilon_decay: Discount = 0.5
     """ADQN: fraction of the training episodes over which epsilon anneals."""
-    checkpoints: int = 10
+    checkpoints: PositiveInt = 10
     """Checkpoints saved evenly over training (dissertation §5.4: 10)."""
-    seed: int = 0
+    seed: Seed = 0
     """Seeds the weights, the environments and the action sampling."""
-    backend: str = "threads"
+    backend: Literal["threads", "ray"] = "threads"
     """A3C/ADQN workers: ``threads`` (one process, shared model) or ``ray`` (Ray actors)."""
     ray_address: str | None = None
     """Join this Ray cluster (implies the ray backend); None starts a local Ray when backend is ray."""
-    device: str = "cpu"
+    device: Device = "cpu"
     """``cpu`` or ``cuda`` (A2C only: the asynchronous workers share a CPU model); ``auto`` is the CPU, which
     runs these small MLPs faster than a GPU's kernel launches."""
 
     def __post_init__(self) -> None:
-        self.hidden = tuple(int(h) for h in self.hidden)
-        self.epsilon_finals = tuple(float(e) for e in self.epsilon_finals)
-        if self.algo not in ALGOS:
-            raise BadArgumentError(f"algorithm must be one of {', '.join(ALGOS)}, got {self.algo!r}")
+        check_config(self)
         if self.ray_address:
             self.backend = "ray"
-        if self.backend not in ("threads", "ray"):
-            raise BadArgumentError(f"--backend must be threads or ray, got {self.backend!r}")
-        for name in ("episodes", "workers", "update_every", "checkpoints", "uavs"):
-            if getattr(self, name) < 1:
-                raise BadArgumentError(f"--{name.replace('_', '-')} must be at least 1")
-        if self.lr_schedule not in ("constant", "linear"):
-            raise BadArgumentError(f"lr_schedule must be constant or linear, got {self.lr_schedule!r}")
         if self.factored and self.env != "coverage":
             raise BadArgumentError("--factored needs the coverage env (its actions are the UAVs' joint moves)")
-        if not 0 < self.gamma <= 1 or self.lr <= 0:
-            raise BadArgumentError("--gamma must be in (0, 1] and --lr positive")
         if self.device == "auto":
             self.device = "cpu"
         if self.device == "cuda" and self.algo in ASYNC_ALGOS:
@@ -240,7 +240,7 @@ class EpisodeLog:
 
     def __init__(self, cfg: RLConfig, overwrite: bool = False, resume: bool = False) -> None:
         self.cfg = cfg
-        self.run = Run(cfg, overwrite=overwrite, resume=resume)
+        self.run = Run(cfg, overwrite=overwrite, resume=resume, budget="episodes")
         self.path = self.run.path
         self.milestones = sorted({max(1, round(k * cfg.episodes / cfg.checkpoints))
                                   for k in range(1, cfg.checkpoints + 1)})
@@ -323,8 +323,10 @@ class EpisodeLog:
     def __enter__(self) -> EpisodeLog:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.run.close()  # however training ended: the rows and scalars so far are on disk
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
+        # however training ended, the rows and scalars so far are on disk (a run failed before its first
+        # checkpoint goes: see :class:`train.run.Run`)
+        self.run.close(failed=exc_type is not None)
 
 
 def save_checkpoint(path: Path, model: nn.Module, cfg: RLConfig, n_obs: int, n_actions: int, episode: int) -> None:

@@ -28,6 +28,7 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Annotated, Literal
 
 import numpy as np
 import torch
@@ -35,9 +36,19 @@ import torch.nn.functional as F
 import yaml
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from mghdata.errors import BadArgumentError, BadInputError
+from mghdata.errors import BadInputError
 from mghdata.lerobot.transitions import Transitions, load_transitions
 from mghdata.outputs import check_output
+from mghdata.schema import (
+    Bounds,
+    Device,
+    NonNegativeFloat,
+    PositiveFloat,
+    PositiveInt,
+    Probability,
+    Seed,
+    check_config,
+)
 from train.checkpoint import load_trainer
 from train.motion import OpticalFlow
 from train.run import Run, torch_device
@@ -50,43 +61,43 @@ class GanConfig:
     """LeRobot dataset folder of QuadRoom transitions."""
     output: str
     """Run folder."""
-    model: str = "gan"
+    model: Literal["gan", "mse"] = "gan"
     """gan (adversarial + regression) or mse (regression only)."""
-    epochs: int = 20
+    epochs: PositiveInt = 20
     """Passes over the training transitions (the unit of --steps for this stage)."""
-    batch_size: int = 64
+    batch_size: Annotated[int, Bounds(2)] = 64
     """Transitions per minibatch."""
-    lr: float = 2e-4
-    decay_after: float = 0.5
+    lr: PositiveFloat = 2e-4
+    decay_after: Probability = 0.5
     """Fraction of the run after which the learning rate falls linearly to zero at its end (pix2pix's
     schedule); 1 keeps it constant."""
-    camera_lr_scale: float = 20.0
+    camera_lr_scale: PositiveFloat = 20.0
     """The camera head's learning rate (and its focal lengths') over ``lr``: at ``lr`` the head settles early
     on a wrong pitch (a wrong depth explains a pair's flow almost as well) and never recovers."""
-    recon_weight: float = 100.0
+    recon_weight: NonNegativeFloat = 100.0
     """Weight of the regression term against the adversarial one (pix2pix uses 100)."""
-    state_weight: float = 1.0
-    flow_weight: float = 1.0
+    state_weight: NonNegativeFloat = 1.0
+    flow_weight: NonNegativeFloat = 1.0
     """Weight of the flow term (smooth L1, pixels) against the logged pair's optical flow; 0 turns it off."""
-    width: int = 24
-    disc_width: int = 16
+    width: PositiveInt = 24
+    disc_width: PositiveInt = 16
     """Channels of the discriminator's first level (see ``Architecture.disc_width``)."""
-    disc_blur: float = 2.0
+    disc_blur: NonNegativeFloat = 2.0
     """Standard deviation (pixels) of a Gaussian low-pass on the frames the discriminator sees (0: none): shown
     sharp frames it learns that a sub-pixel warp's resampling softens them, and pulls the warp to whole pixels
     (``bench/bench_discriminator_shift.py``)."""
     previous_action: bool = True
     """Condition the generator on a_t-1 as well as a_t (see ``Architecture.previous_action``): with the
     airframe's command latency the first 50 ms of a step fly the previous command; False gives the paper's inputs."""
-    val_fraction: float = 0.1
+    val_fraction: Annotated[float, Bounds(0, 1, low_open=True, high_open=True)] = 0.1
     """Episodes held out for the fidelity figures."""
-    eval_pairs: int = 256
-    seed: int = 0
+    eval_pairs: PositiveInt = 256
+    seed: Seed = 0
     """Seeds numpy and torch: the same seed trains the same run on the same machine."""
-    device: str = "auto"
+    device: Device = "auto"
     """auto (CUDA where present), cpu or cuda."""
-    threads: int = 2
-    precision: str = "auto"
+    threads: PositiveInt = 2
+    precision: Literal["auto", "bf16", "fp32"] = "auto"
     """fp32, bf16 (autocast; float32 weights, warp and losses) or auto: bf16 where the device computes it
     natively (AVX512-BF16/AMX CPUs, recent GPUs), else fp32."""
     extra: dict = field(default_factory=dict)
@@ -97,18 +108,7 @@ class GanConfig:
                             disc_width=self.disc_width, previous_action=self.previous_action)
 
     def __post_init__(self) -> None:
-        if self.model not in ("gan", "mse"):
-            raise BadArgumentError(f"--model must be gan or mse, got {self.model!r}")
-        if self.epochs < 1 or self.batch_size < 2:
-            raise BadArgumentError("--steps (epochs) must be at least 1 and the batch size at least 2")
-        if not 0 < self.val_fraction < 1:
-            raise BadArgumentError("--val-fraction must be between 0 and 1")
-        if not 0 <= self.decay_after <= 1:
-            raise BadArgumentError(f"decay_after must be between 0 and 1, got {self.decay_after}")
-        if self.precision not in ("auto", "bf16", "fp32"):
-            raise BadArgumentError(f"precision must be auto, bf16 or fp32, got {self.precision!r}")
-        if self.device not in ("auto", "cpu", "cuda"):
-            raise BadArgumentError(f"--device must be auto, cpu or cuda, got {self.device!r}")
+        check_config(self)
 
 
 def _autocast(precision: str, device: torch.device) -> torch.autocast:
@@ -210,7 +210,7 @@ def train(cfg: GanConfig, overwrite: bool = False, resume: bool = False, progres
     opt_d = torch.optim.Adam(D.parameters(), lr=cfg.lr, betas=(0.5, 0.999))
     with Run(cfg, overwrite=overwrite, resume=resume, inputs={"dataset": cfg.dataset},
              provenance={"architecture": asdict(arch), "train_transitions": int(len(train_rows)),
-                         "val_transitions": int(len(val_rows))}) as run:
+                         "val_transitions": int(len(val_rows))}, budget="epochs") as run:
         start_epoch, row = 0, {}
         if resume:
             state = run.load_trainer(device)

@@ -25,6 +25,7 @@ import sys
 import time
 from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
@@ -35,11 +36,20 @@ from mghdata.lerobot.transitions import Transitions, load_transitions
 from mghdata.quadroom.env import QuadRoomEnv
 from mghdata.quadroom.evaluation import HELD_OUT_SEED, fly_policy
 from mghdata.quadroom.target import DESIRED_GOAL, sparse_reward
+from mghdata.schema import (
+    Discount,
+    NonNegativeFloat,
+    NonNegativeInt,
+    PositiveFloat,
+    PositiveInt,
+    Probability,
+    Seed,
+)
 from train.curves import best_evaluation, convergence
 from train.ddpg import DDPG, DDPGConfig, EpisodeBuffer
 from train.gan import OnlineGan
 from train.goal_policy import ACTION_DIM, GOAL_DIM, FrameEncoder, GoalPolicy, fit_encoder
-from train.her import HerConfig
+from train.her import STRATEGIES, HerConfig
 from train.progress import episode_progress
 from train.run import Run, config_dict, input_hash, torch_device
 from train.world_model import Normaliser, WorldModel
@@ -60,39 +70,39 @@ class MghConfig(DDPGConfig):
     dataset: str
     """LeRobot dataset of expert QuadRoom flights: the replay buffer's start."""
     output: str
-    variant: str = "mgh"
+    variant: Literal[tuple(VARIANTS)] = "mgh"
     """mgh (HER + world-model transitions), ddpg, ddpg-her or ddpg-gan."""
     world_model: str | None = None
     """A ``train gan`` run folder (needed by ddpg-gan and mgh)."""
-    real_samples: int = 10_000
+    real_samples: PositiveInt = 10_000
     """Budget of real transitions flown while training."""
     offline: bool = False
     """Fly nothing: learn from the dataset (and the model) for ``offline_rounds`` rounds."""
-    offline_rounds: int = 100
-    max_steps: int = 100
+    offline_rounds: PositiveInt = 100
+    max_steps: PositiveInt = 100
     """Episode time limit, in control ticks (20 s at 5 Hz)."""
-    her_strategy: str = "future"
-    her_k: int = 4
-    updates_per_episode: int = 40
-    pretrain_updates: int = 1000
+    her_strategy: Literal[STRATEGIES] = "future"
+    her_k: NonNegativeInt = 4
+    updates_per_episode: NonNegativeInt = 40
+    pretrain_updates: NonNegativeInt = 1000
     """Actor-critic updates on the dataset before the first flight (Algorithm 2 line 7)."""
     pretrain_q_filter: bool = False
     """Q-filter the behaviour cloning while pre-training too; off by default, as the critic is still untrained
     then (measurements: bench/measured/config-notes.md)."""
-    encoder_epochs: int = 8
-    encoder_features: int = 64
-    model_rollouts: int = 32
+    encoder_epochs: NonNegativeInt = 8
+    encoder_features: PositiveInt = 64
+    model_rollouts: NonNegativeInt = 32
     """Imagined rollouts per episode (ddpg-gan, mgh)."""
-    horizon: int = 3
+    horizon: PositiveInt = 3
     """Steps of each imagined rollout (Algorithm 2's one-step prediction is 1)."""
-    gan_updates: int = 1
+    gan_updates: NonNegativeInt = 1
     """Adversarial steps of the world model on real data per episode (lines 18-22); 0 freezes it."""
-    gan_batch: int = 64
-    eval_every: int = 1000
+    gan_batch: PositiveInt = 64
+    eval_every: PositiveInt = 1000
     """Real samples between closed-loop evaluations (``offline``: rounds)."""
-    eval_episodes: int = 20
+    eval_episodes: PositiveInt = 20
     """Held-out episodes flown per evaluation."""
-    success_threshold: float = 0.9
+    success_threshold: Probability = 0.9
     """Success rate that counts as converged (see ``train.curves.convergence``)."""
     keep_best: bool = True
     """The run's policy is its best evaluation (the latest of equals), as Stable-Baselines3's EvalCallback
@@ -100,32 +110,28 @@ class MghConfig(DDPGConfig):
     q_filter: bool = False
     """Q-filter the behaviour cloning after pre-training (Nair et al.'s protocol); off by default, as cloning
     every expert action kept fine-tuning steadier (measurements: bench/measured/config-notes.md)."""
-    bc_weight: float = 2.0
+    bc_weight: NonNegativeFloat = 2.0
     """Behaviour cloning of the expert rows (Nair et al. 2018): keeps the actor near the demonstrations
     while the critic's gradient improves on them; 0 is the paper's plain DDPG."""
-    actor_lr: float = 1e-4
+    actor_lr: PositiveFloat = 1e-4
     """DDPG's (Lillicrap et al.) actor rate; the HER paper's 1e-3 was unstable here
     (bench/measured/config-notes.md)."""
-    tau: float = 0.01
-    policy_average: float = 0.0
+    tau: Discount = 0.01
+    policy_average: Probability = 0.0
     """Evaluate and keep an average of the actor's recent weights (``DDPG.actor_average``, at this rate) rather
     than its latest, to smooth the dips between evaluations; flights use the latest; 0 is off."""
-    seed: int = 0
+    seed: Seed = 0
     """Seeds numpy and torch: the same seed trains the same run on the same machine."""
-    threads: int = 2
+    threads: PositiveInt = 2
     device: str = "cpu"
     """Where the networks run: the CPU only (small MLPs; the frame encoder and evaluation are CPU code)."""
 
     def __post_init__(self) -> None:
-        if self.variant not in VARIANTS:
-            raise BadArgumentError(f"--variant must be one of {', '.join(VARIANTS)}, got {self.variant!r}")
+        super().__post_init__()  # every field against its declaration
         if VARIANTS[self.variant][1] and not self.world_model:
             raise BadArgumentError(f"--variant {self.variant} uses world-model transitions: give --world-model RUN")
-        if self.real_samples < 0 or self.horizon < 1 or self.eval_every < 1 or self.eval_episodes < 1:
-            raise BadArgumentError("--real-samples must be >= 0; horizon, eval-every and eval-episodes >= 1")
         if self.device != "cpu":
             raise BadArgumentError(f"--device {self.device}: train ddpg runs on the CPU only (small MLPs)")
-        HerConfig(self.her_strategy, self.her_k)  # validates
 
     @property
     def her(self) -> HerConfig | None:
@@ -178,42 +184,43 @@ def train(cfg: MghConfig, overwrite: bool = False, resume: bool = False, progres
     rng = np.random.default_rng(cfg.seed)
     data, model, online_gan = load_inputs(cfg)  # line 6: G and D come trained (a `train gan` run)
     run = open_run(cfg, data, overwrite, resume)
-    if resume:
-        state = restore(cfg, run, data, model, online_gan, rng)
-    else:
-        state = initialise(cfg, data, model, online_gan, rng, run.started)  # lines 1-5
-        pretrain(state, cfg)  # line 7
-    env = QuadRoomEnv(image_size=state.encoder.image_size, max_steps=cfg.max_steps)
-    total = cfg.offline_rounds if cfg.offline else cfg.real_samples
-    interrupted = False
-    try:
-        if not resume:
-            state.next_eval = cfg.eval_every
-            evaluate(state, run, cfg)  # the curve starts at 0 real samples
-        with episode_progress(total, f"training {cfg.variant}", progress) as advance:
-            advance(_done(state, cfg))
-            while _done(state, cfg) < total:  # line 8: for each episode
-                row: dict = {"episode": state.episode + 1}
-                if not cfg.offline:
-                    row.update(fly_real_episode(state, cfg, env))  # lines 9-13 (and 16)
-                if state.model is not None:
-                    row.update(imagine(state, cfg))  # lines 14-15
-                    row.update(update_gan(state, cfg))  # lines 18-22
-                row.update(learn(state, cfg, cfg.updates_per_episode, cfg.q_filter))  # lines 23-33
-                state.episode += 1
-                log_episode(state, run, cfg, row)
-                advance(row.get("steps", 1))
-                if _done(state, cfg) >= state.next_eval:
-                    state.next_eval += cfg.eval_every
-                    evaluate(state, run, cfg)
-        if not state.evals or state.evals[-1]["episode"] != state.episode:
-            evaluate(state, run, cfg)  # the curve ends at the budget
-    except KeyboardInterrupt:
-        interrupted = True
-    if not cfg.keep_best or state.kept_at is None:
-        state.policy.save(run.checkpoints / KEPT_POLICY, {"real_samples": state.real})
-        state.kept_at = state.real
-    run.finish(summarise(state, cfg, interrupted))
+    with run:  # an error or a signal before the first checkpoint leaves no run folder
+        if resume:
+            state = restore(cfg, run, data, model, online_gan, rng)
+        else:
+            state = initialise(cfg, data, model, online_gan, rng, run.started)  # lines 1-5
+            pretrain(state, cfg)  # line 7
+        env = QuadRoomEnv(image_size=state.encoder.image_size, max_steps=cfg.max_steps)
+        total = cfg.offline_rounds if cfg.offline else cfg.real_samples
+        interrupted = False
+        try:
+            if not resume:
+                state.next_eval = cfg.eval_every
+                evaluate(state, run, cfg)  # the curve starts at 0 real samples
+            with episode_progress(total, f"training {cfg.variant}", progress) as advance:
+                advance(_done(state, cfg))
+                while _done(state, cfg) < total:  # line 8: for each episode
+                    row: dict = {"episode": state.episode + 1}
+                    if not cfg.offline:
+                        row.update(fly_real_episode(state, cfg, env))  # lines 9-13 (and 16)
+                    if state.model is not None:
+                        row.update(imagine(state, cfg))  # lines 14-15
+                        row.update(update_gan(state, cfg))  # lines 18-22
+                    row.update(learn(state, cfg, cfg.updates_per_episode, cfg.q_filter))  # lines 23-33
+                    state.episode += 1
+                    log_episode(state, run, cfg, row)
+                    advance(row.get("steps", 1))
+                    if _done(state, cfg) >= state.next_eval:
+                        state.next_eval += cfg.eval_every
+                        evaluate(state, run, cfg)
+            if not state.evals or state.evals[-1]["episode"] != state.episode:
+                evaluate(state, run, cfg)  # the curve ends at the budget
+        except KeyboardInterrupt:
+            interrupted = True
+        if not cfg.keep_best or state.kept_at is None:
+            state.policy.save(run.checkpoints / KEPT_POLICY, {"real_samples": state.real})
+            state.kept_at = state.real
+        run.finish(summarise(state, cfg, interrupted))
     if interrupted:
         raise KeyboardInterrupt
     return run.path
@@ -238,13 +245,15 @@ def load_inputs(cfg: MghConfig) -> tuple[Transitions, WorldModel | None, OnlineG
 def open_run(cfg: MghConfig, data: Transitions, overwrite: bool, resume: bool) -> Run:
     """A fresh run folder with the inputs' provenance, or the one to resume: same settings (but
     :data:`RESUMABLE`) and the same dataset."""
+    budget = "offline_rounds" if cfg.offline else "real_samples"
     if not resume:
         facts: dict = {"dataset_transitions": len(data)}
         if cfg.uses_model:
             facts["world_model_fidelity"] = _fidelity(cfg.world_model)
-        return Run(cfg, overwrite=overwrite, provenance=facts,
+        return Run(cfg, overwrite=overwrite, provenance=facts, budget=budget,
                    inputs={"dataset": cfg.dataset, "world_model": cfg.world_model if cfg.uses_model else None})
-    run = Run(cfg, resume=True)
+    run = Run(cfg, resume=True, budget=budget,
+              inputs={"dataset": cfg.dataset, "world_model": cfg.world_model if cfg.uses_model else None})
     saved = yaml.safe_load((run.path / "config.yaml").read_text()) or {}
     provenance, settings = saved.pop("provenance", {}), config_dict(cfg)
     changed = sorted(k for k, v in settings.items() if k not in RESUMABLE and saved.get(k) != v)

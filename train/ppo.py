@@ -30,13 +30,25 @@ from collections import deque
 from dataclasses import asdict, dataclass
 from functools import partial
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
 
 from mghdata.errors import BadArgumentError
 from mghdata.outputs import check_output
-from train.ppo_envs import FOUR_WORKER_REWARDS, BatchEnv, GymBatchEnv, TacticalBatchEnv
+from mghdata.schema import (
+    Device,
+    Discount,
+    NonNegativeFloat,
+    NonNegativeInt,
+    PositiveFloat,
+    PositiveInt,
+    Probability,
+    Seed,
+    check_config,
+)
+from train.ppo_envs import CRITICS, FOUR_WORKER_REWARDS, BatchEnv, GymBatchEnv, TacticalBatchEnv
 from train.progress import COLUMNS
 from train.rollouts import Collectors, Rollout
 from train.run import Run, torch_device
@@ -58,77 +70,68 @@ class PPOConfig:
     """A tactical scenario (built-in name or YAML file), or None with ``env``."""
     env: str | None = None
     """A gymnasium env id with a Box action space instead of a scenario (e.g. Pendulum-v1)."""
-    algo: str = "hybrid"
+    algo: Literal[ALGOS] = "hybrid"
     """``hybrid`` (§4.2) or ``four-worker`` (§4.3)."""
-    steps: int = 200_000
+    steps: PositiveInt = 200_000
     """Agent-steps to train for (the x-axis of every curve)."""
-    num_envs: int = 16
+    num_envs: PositiveInt = 16
     """Scenarios played at once, all workers together."""
-    workers: int = 1
+    workers: PositiveInt = 1
     """Ray actors collecting rollouts (1: in this process, no Ray)."""
     ray_address: str | None = None
     """Join this Ray cluster (e.g. auto) instead of starting one."""
-    update_every: int = 4000
+    update_every: PositiveInt = 4000
     """Agent-steps per update (paper: 4000)."""
-    epochs: int = 50
+    epochs: PositiveInt = 50
     """Passes over each batch (paper: 50)."""
-    minibatches: int = 4
-    policy_lr: float = 3e-4
-    value_lr: float = 1e-3
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    clip: float = 0.2
-    target_kl: float | None = 0.05
+    minibatches: PositiveInt = 4
+    policy_lr: PositiveFloat = 3e-4
+    value_lr: PositiveFloat = 1e-3
+    gamma: Discount = 0.99
+    gae_lambda: Probability = 0.95
+    clip: PositiveFloat = 0.2
+    target_kl: PositiveFloat | None = 0.05
     """Stop an update's epochs early once the approximate KL exceeds this (None: never)."""
-    entropy_coef: float | None = None
+    entropy_coef: NonNegativeFloat | None = None
     """Entropy bonus on the tactical heads (the manoeuvre's std is fixed). None: 0.01 from scratch, 0 with
     ``init`` (the bonus flattens the peaked heads BC learned faster than the rewards sharpen them)."""
-    max_grad_norm: float = 0.5
-    reward_scale: float = 0.01
-    hidden: tuple[int, ...] = (64, 64)
-    std: float = 0.3
+    max_grad_norm: PositiveFloat = 0.5
+    reward_scale: PositiveFloat = 0.01
+    hidden: tuple[PositiveInt, ...] = (64, 64)
+    std: PositiveFloat = 0.3
     learn_std: bool = False
     shared: bool = True
     """Parameter sharing between agents (one network); False: a network per agent."""
-    critic: str = "local"
+    critic: Literal[CRITICS] = "local"
     """``local`` (decentralised: the agent's own observation, as the paper) or ``central`` (global state)."""
     random_start: bool = False
     """Randomised starts (paper §5.2 trains RL from constant starts)."""
-    max_steps: int | None = None
+    max_steps: PositiveInt | None = None
     """Episode horizon per agent (None: the scenario's, 250)."""
     init: str | None = None
     """A BC or PPO run (or policy file) to start the actor from."""
-    critic_warmup: int | None = None
+    critic_warmup: NonNegativeInt | None = None
     """Updates that train only the critic first (None: 3 with ``init``, else 0)."""
-    checkpoint_every: int = 10
+    checkpoint_every: PositiveInt = 10
     """Updates between checkpoints."""
-    seed: int = 0
+    seed: Seed = 0
     """Seeds numpy and torch: the same seed trains the same run on the same machine."""
-    device: str = "cpu"
+    device: Device = "cpu"
     """Where the updates run: cpu, cuda or auto (rollouts are always played on the CPU; the networks are small)."""
-    threads: int = 2
+    threads: PositiveInt = 2
     wandb: bool = False
     """Also log to Weights & Biases in offline mode (inside the run folder)."""
-    smoothing: int = 20
+    smoothing: PositiveInt = 20
     """Episodes in the moving average shown in the progress bar and the summary."""
 
     def __post_init__(self) -> None:
-        self.hidden = tuple(int(h) for h in self.hidden)
+        check_config(self)
         if (self.scenario is None) == (self.env is None):
             raise BadArgumentError("give either --scenario (tactical) or --env (a gymnasium id)")
-        if self.algo not in ALGOS:
-            raise BadArgumentError(f"--algo must be one of {', '.join(ALGOS)}, not {self.algo!r}")
         if self.env is not None and self.algo != "hybrid":
             raise BadArgumentError("--algo four-worker needs a tactical --scenario")
-        for name in ("steps", "num_envs", "workers", "update_every", "epochs", "minibatches", "checkpoint_every"):
-            if getattr(self, name) < 1:
-                raise BadArgumentError(f"--{name.replace('_', '-')} must be at least 1")
         if self.num_envs % self.workers:
             raise BadArgumentError(f"--num-envs {self.num_envs} must be a multiple of --workers {self.workers}")
-        if not 0 < self.gamma <= 1 or not 0 <= self.gae_lambda <= 1 or self.std <= 0:
-            raise BadArgumentError("--gamma must be in (0, 1], --gae-lambda in [0, 1] and --std positive")
-        if self.device not in ("auto", "cpu", "cuda"):
-            raise BadArgumentError(f"--device must be auto, cpu or cuda, got {self.device!r}")
 
     @property
     def warmup_updates(self) -> int:
@@ -280,7 +283,7 @@ def train(cfg: PPOConfig, overwrite: bool = False, resume: bool = False, progres
     optimiser = make_optimiser(model, cfg)
     extra = {"worker_rewards": FOUR_WORKER_REWARDS} if cfg.algo == "four-worker" else {}
     run = Run(cfg, overwrite=overwrite, resume=resume, provenance={**facts, **extra},
-              inputs={"init": policy_file(cfg.init) if cfg.init else None})
+              inputs={"init": policy_file(cfg.init) if cfg.init else None}, budget="steps")
     with run:
         state = {"steps": 0, "updates": 0, "episodes": 0}
         if resume:

@@ -4,6 +4,11 @@
 every input), ``metrics.jsonl`` (one JSON row per episode or epoch; other ``*.jsonl`` streams beside it),
 ``tensorboard/`` (tags grouped ``charts/``, ``losses/``, ``eval/`` as CleanRL does), ``checkpoints/``
 (models as safetensors + JSON sidecar, ``trainer.pt`` for ``--resume``) and ``summary.json``, written last.
+
+The folder is claimed by its process (a second writer is refused) and is an :class:`~mghdata.outputs.InPlaceOutput`:
+it counts as written from its first trainer checkpoint (or its summary); a run that fails or is stopped before
+then leaves no folder behind, and the run it was to replace (``--overwrite``) stays. ``--resume`` writes only to
+the folder it is given (:func:`saved_config` points the config there, even in a copy of another run).
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ import torch
 import yaml
 
 from mghdata.errors import BadArgumentError, BadInputError
-from mghdata.outputs import check_output, remove_path
+from mghdata.outputs import InPlaceOutput
 from train.checkpoint import TRAINER_FILE, load_trainer, save_trainer
 
 TAG_GROUPS = ("charts/", "losses/", "eval/")
@@ -29,26 +34,39 @@ Config = TypeVar("Config")
 
 class Run:
     """One run folder: made fresh (``overwrite`` to replace one) or reopened to ``resume`` from its trainer
-    checkpoint; ``provenance`` adds facts (input sizes, a world model's fidelity) to the inputs' hashes."""
+    checkpoint; ``provenance`` adds facts (input sizes, a world model's fidelity) to the inputs' hashes, and
+    ``inputs`` may not be the folder or lie in it. ``budget`` names the config field that says how long the
+    stage trains: a finished run resumes only to a larger one (with the same budget there is nothing to do,
+    and its summary stays as it is)."""
 
     def __init__(self, cfg: Any, *, overwrite: bool = False, resume: bool = False,
-                 inputs: dict[str, str | Path | None] | None = None, provenance: dict | None = None) -> None:
+                 inputs: dict[str, str | Path | None] | None = None, provenance: dict | None = None,
+                 budget: str | None = None) -> None:
         self.path = Path(cfg.output)
         self.resumed = resume
+        inputs = inputs or {}
         if resume:
             if not self.trainer_path.exists():
-                raise BadInputError("has no checkpoint to resume from (checkpoints/trainer.pt)", self.path)
+                raise BadInputError("has no checkpoint to resume from (checkpoints/trainer.pt): not a run folder, or "
+                                    "one stopped before its first checkpoint; start it again with --overwrite",
+                                    self.path)
+            self._output = InPlaceOutput(self.path, inputs=inputs.values(), existing=True)
             self.provenance = _saved_provenance(self.path)
         else:
-            remove_path(check_output(self.path, overwrite))
-            (self.path / "checkpoints").mkdir(parents=True)
-            facts = {"git_revision": git_revision(),
-                     **{f"{name}_hash": input_hash(p) for name, p in (inputs or {}).items() if p},
-                     **(provenance or {})}
-            self.provenance = facts
-            (self.path / "config.yaml").write_text(yaml.safe_dump({**config_dict(cfg), "provenance": facts},
-                                                                  sort_keys=False))
+            self._output = InPlaceOutput(self.path, overwrite, inputs=inputs.values(), complete=run_started)
+            try:
+                (self.path / "checkpoints").mkdir(parents=True)
+                facts = {"git_revision": git_revision(),
+                         **{f"{name}_hash": input_hash(p) for name, p in inputs.items() if p},
+                         **(provenance or {})}
+                self.provenance = facts
+                (self.path / "config.yaml").write_text(yaml.safe_dump({**config_dict(cfg), "provenance": facts},
+                                                                      sort_keys=False))
+            except BaseException:
+                self._output.close(failed=True)
+                raise
         self.cfg = cfg
+        self.budget = budget
         self._tensorboard: Any = None  # opened on the first scalar, so a resumed run can hide points first
         self._purge_step: int | None = None
         self._streams: dict[str, Any] = {}
@@ -86,7 +104,9 @@ class Run:
                 self.tensorboard.add_scalar(tag, float(value), step)
 
     def save_trainer(self, state: dict) -> None:
+        """The trainer checkpoint ``--resume`` goes on from; the first one makes the run folder one to keep."""
         save_trainer(self.trainer_path, state)
+        self._output.commit()
 
     def load_trainer(self, device: str | torch.device = "cpu") -> dict:
         return load_trainer(self.trainer_path, device)
@@ -107,7 +127,9 @@ class Run:
         past ``last`` (written by a run stopped before its next checkpoint) and a row cut short are dropped, the
         TensorBoard points from ``step`` on are hidden, ``summary.json`` (the mark of a finished run) goes, and
         ``config.yaml`` records the config it now goes on with (``--steps`` may have raised the budget). Called
-        once the checkpoint is loaded, so a refused resume changes nothing."""
+        once the checkpoint is loaded, so a refused resume changes nothing; a finished run is refused here (after
+        every other refusal) unless its budget was raised."""
+        _refuse_finished(self.path, self.cfg, self.budget)
         for stream in streams:
             path, kept = self.path / f"{stream}.jsonl", []
             for line in path.read_text().splitlines() if path.exists() else []:
@@ -138,19 +160,30 @@ class Run:
         self.close()
         return self.path
 
-    def close(self) -> None:
-        for stream in self._streams.values():
-            stream.close()
-        self._streams.clear()
-        if self._tensorboard is not None:
-            self._tensorboard.close()
-            self._tensorboard = None
+    def close(self, failed: bool = False) -> None:
+        """Close the run's files and let go of the folder; ``failed`` (an error or a signal) before the first
+        checkpoint removes the folder and brings back the run it replaced."""
+        try:
+            for stream in self._streams.values():
+                stream.close()
+            self._streams.clear()
+            if self._tensorboard is not None:
+                self._tensorboard.close()
+                self._tensorboard = None
+        finally:
+            self._output.close(failed=failed)
 
     def __enter__(self) -> Run:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
+        self.close(failed=exc_type is not None)
+
+
+def run_started(run: Path) -> bool:
+    """Whether a run folder is one to keep: it has its first trainer checkpoint (``--resume`` goes on from it) or
+    its summary (a stage that saves no trainer state)."""
+    return (run / "checkpoints" / TRAINER_FILE).exists() or (run / "summary.json").exists()
 
 
 def config_dict(cfg: Any) -> dict:
@@ -160,7 +193,8 @@ def config_dict(cfg: Any) -> dict:
 
 def saved_config(cls: type[Config], run: str | Path, **changes: Any) -> Config:
     """The config ``run`` was started with (its ``config.yaml``), with ``changes`` that are not None applied:
-    what ``--resume`` continues (``--steps`` may raise the budget)."""
+    what ``--resume`` continues (``--steps`` may raise the budget). Its ``output`` is ``run`` itself, whatever
+    the file says: a copy of a run resumes in the copy, never in the folder it was copied from."""
     path = Path(run) / "config.yaml"
     try:
         saved = yaml.safe_load(path.read_text())
@@ -174,7 +208,24 @@ def saved_config(cls: type[Config], run: str | Path, **changes: Any) -> Config:
         cfg = cls(**known)
     except TypeError as exc:
         raise BadInputError(f"config.yaml does not fit this version's settings ({exc})", run) from None
-    return replace(cfg, **{k: v for k, v in changes.items() if v is not None})
+    cfg = replace(cfg, **{k: v for k, v in changes.items() if v is not None})
+    return replace(cfg, output=str(run)) if "output" in names else cfg
+
+
+def _refuse_finished(run: Path, cfg: Any, budget: str | None) -> None:
+    """Refuse to resume a finished run (its summary.json, not marked interrupted) to a budget it has reached:
+    the resumed session would train nothing and rewrite the summary without the figures of its training."""
+    try:
+        summary = json.loads((run / "summary.json").read_text())
+        saved = yaml.safe_load((run / "config.yaml").read_text())
+    except (OSError, ValueError, yaml.YAMLError):
+        return  # not finished (or not readably): resume as usual
+    if budget is None or not isinstance(summary, dict) or summary.get("interrupted") is True:
+        return
+    before = saved.get(budget) if isinstance(saved, dict) else None
+    if isinstance(before, int | float) and getattr(cfg, budget) <= before:
+        raise BadInputError(f"is finished ({budget}: {before}); to train on, resume it with a larger budget "
+                            "(--steps), or start again with --overwrite", run)
 
 
 def torch_device(name: str) -> torch.device:

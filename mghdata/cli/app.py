@@ -6,8 +6,8 @@ import json
 from pathlib import Path
 from typing import Annotated
 
-import click
 import typer
+from typer import _click as click  # typer vendors its own click: the `click` package's classes are not these
 from typer.core import TyperGroup
 
 from mghdata.errors import BadArgumentError
@@ -27,7 +27,9 @@ class TrainStages(TyperGroup):
 
         return typer.main.get_group(stages).get_command(ctx, name)
 
+# No rich traceback boxes: mghdata.cli.main reports every failure itself (a bug as a plain traceback).
 app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode="markdown",
+                  pretty_exceptions_enable=False,
                   help="Offline-data-first toolkit for drone RL: record flights to MCAP, convert to LeRobot, "
                        "and work with the datasets.\n\nExample: `mghdata demo`")
 dataset_app = typer.Typer(no_args_is_help=True, help="Operations on LeRobot datasets and MCAP flight logs.")
@@ -44,14 +46,25 @@ Overwrite = Annotated[bool, typer.Option("--overwrite", help="Replace an existin
 Output = Annotated[Path, typer.Option("-o", "--output", help="Output path.")]
 
 
+MAX_IMAGE_SIDE = 65_500
+"""The largest side a JPEG (the logs' frames) can have."""
+
+
 def camera_size(text: str) -> tuple[int, int]:
-    """``"320x240"`` -> ``(320, 240)``; a user error names the option."""
+    """``"320x240"`` -> ``(320, 240)``, bounded below (8x8), by JPEG's largest side and by the frame's share of
+    this machine's memory; a user error names the option and the limit."""
+    from mghdata.schema import check_fits
+
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise BadArgumentError(f"--camera-size must look like 320x240, got {text!r}") from None
     if w < 8 or h < 8:
         raise BadArgumentError(f"--camera-size {text} is too small (minimum 8x8)")
+    if max(w, h) > MAX_IMAGE_SIDE:
+        raise BadArgumentError(f"--camera-size {text} is too large: a side is at most {MAX_IMAGE_SIDE:,} pixels "
+                               "(JPEG's limit)")
+    check_fits(3 * w * h, f"--camera-size {text}")  # an RGB frame
     return w, h
 
 

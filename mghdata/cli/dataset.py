@@ -11,12 +11,15 @@ from typing import Annotated
 import typer
 
 from mghdata.cli.app import Output, Overwrite, app, dataset_app, int_list, print_json
+from mghdata.cli.options import checked
 from mghdata.errors import BadArgumentError
+from mghdata.schema import SEED
 
 
 class Format(StrEnum):
     lerobot = "lerobot"
     mcap = "mcap"
+    acmi = "acmi"
 
 
 @app.command()
@@ -40,10 +43,12 @@ def convert(
     output: Output,
     to: Annotated[Format, typer.Option(help="Target format.")],
     image_size: Annotated[int, typer.Option(help="Training image size (square), MCAP -> LeRobot.")] = 64,
-    episodes: Annotated[str | None, typer.Option(help="Only these episodes, e.g. 1,2 (LeRobot -> MCAP).")] = None,
+    episodes: Annotated[str | None, typer.Option(help="Only these episodes, e.g. 1,2 (LeRobot -> MCAP); the one "
+                                                      "episode to write (--to acmi; default: the first).")] = None,
     overwrite: Overwrite = False,
 ) -> None:
-    """Convert a flight log to a LeRobot dataset, a LeRobot dataset (any) back to MCAP, or a MAVLink .tlog to MCAP.
+    """Convert a flight log to a LeRobot dataset, a LeRobot dataset (any) back to MCAP, a MAVLink .tlog to MCAP,
+    or a tactical log's engagement to a Tacview ACMI file (one episode per file).
 
     Examples:
 
@@ -52,6 +57,8 @@ def convert(
     `mghdata convert datasets/room --to mcap -o back.mcap`
 
     `mghdata convert flight.tlog --to mcap -o flights/flight.mcap`
+
+    `mghdata convert flights/cgf.mcap --to acmi --episodes 3 -o cgf-3.acmi`
     """
     if path.suffix.lower() == ".tlog":
         from mghdata.log.tlog import import_tlog
@@ -63,6 +70,17 @@ def convert(
         typer.echo(f"{tlog.messages:,} MAVLink messages of {len(tlog.counts)} types, {tlog.poses:,} poses, "
                    f"{tlog.events} events, {tlog.duration_s:.0f} s; {tlog.skipped_bytes:,} bytes skipped{cut} "
                    f"-> {tlog.path}")
+        return
+    if to is Format.acmi:
+        from mghdata.tactical.acmi import tactical_to_acmi
+
+        chosen = int_list(episodes, "--episodes")
+        if path.is_dir() or (chosen is not None and len(chosen) != 1):
+            raise BadArgumentError(f"{path}: --to acmi writes one episode of a tactical MCAP log (--episodes N)")
+        acmi = tactical_to_acmi(path, output, episode=chosen[0] if chosen else None, overwrite=overwrite)
+        typer.echo(f"episode {acmi.episode} ({acmi.outcome}; the log has {len(acmi.episodes)}), {acmi.frames} frames "
+                   f"over {acmi.duration_s:.0f} s, {acmi.objects} aircraft and ground units, {acmi.missiles} missiles, "
+                   f"{len(acmi.destroyed)} destroyed -> {acmi.path}")
         return
     from mghdata.lerobot.bridge import lerobot_to_mcap, mcap_to_lerobot
 
@@ -100,9 +118,10 @@ def validate(path: Annotated[Path, typer.Argument(help="A LeRobot dataset folder
 
 
 @dataset_app.command()
+@checked()
 def subsample(path: Annotated[Path, typer.Argument(help="A LeRobot dataset folder.")], output: Output,
               samples: Annotated[int, typer.Option(help="Samples (transitions) to keep, by whole episodes.")],
-              seed: Annotated[int, typer.Option(help="Seed of the episode draw.")] = 0,
+              seed: Annotated[int, typer.Option(help="Seed of the episode draw."), SEED] = 0,
               overwrite: Overwrite = False) -> None:
     """Keep about N samples in whole, randomly drawn episodes (never more than N).
 
@@ -114,9 +133,10 @@ def subsample(path: Annotated[Path, typer.Argument(help="A LeRobot dataset folde
 
 
 @dataset_app.command()
+@checked()
 def split(path: Annotated[Path, typer.Argument(help="A LeRobot dataset folder.")], output: Output,
           val: Annotated[float, typer.Option(help="Fraction of episodes for validation.")] = 0.2,
-          seed: Annotated[int, typer.Option(help="Seed of the episode draw.")] = 0,
+          seed: Annotated[int, typer.Option(help="Seed of the episode draw."), SEED] = 0,
           overwrite: Overwrite = False) -> None:
     """Split by episode into OUTPUT/train and OUTPUT/val.
 

@@ -12,12 +12,22 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from mghdata.errors import BadArgumentError
-from mghdata.outputs import check_output, remove_path
+from mghdata.outputs import output_in_place
 
 
 def run_demo(out: str | Path, samples: int = 2000, seed: int = 1, overwrite: bool = False,
              gan_epochs: int = 5, real_samples: int = 1000, mgh_options: dict | None = None) -> Iterator[str]:
     """Run the demo into ``out``; yields progress lines for the terminal."""
+    if samples <= 0:
+        raise BadArgumentError(f"--samples must be positive, got {samples}")
+    out = Path(out)
+    with output_in_place(out, overwrite):  # kept once complete: a failed demo leaves none (and the one it replaces)
+        out.mkdir(parents=True)
+        yield from _demo(out, samples, seed, gan_epochs, real_samples, mgh_options)
+
+
+def _demo(out: Path, samples: int, seed: int, gan_epochs: int, real_samples: int,
+          mgh_options: dict | None) -> Iterator[str]:
     from dataset_tools.info import format_info, info
     from eval.policy import eval_policy
     from eval.world_model import eval_homography, score_run
@@ -29,11 +39,6 @@ def run_demo(out: str | Path, samples: int = 2000, seed: int = 1, overwrite: boo
     from train.mgh import MghConfig
     from train.mgh import train as train_mgh
 
-    if samples <= 0:
-        raise BadArgumentError(f"--samples must be positive, got {samples}")
-    out = Path(out)
-    remove_path(check_output(out, overwrite))
-    out.mkdir(parents=True)
     log = out / "flights" / "room.mcap"
     yield f"1/7 recording {samples} samples of simulated expert flight -> {log}"
     vehicle = SimQuad(SimConfig(camera_fps=5.0))  # one 320x240 frame per control tick keeps the demo light

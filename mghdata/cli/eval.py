@@ -8,13 +8,16 @@ from typing import Annotated
 import typer
 
 from mghdata.cli.app import Output, Overwrite, app, eval_app, int_list
+from mghdata.cli.options import checked
 from mghdata.errors import BadArgumentError
+from mghdata.schema import POSITIVE
 
 
 @eval_app.command("policy")
+@checked()
 def eval_policy_command(
     run: Annotated[Path, typer.Argument(help="A `train ddpg` run folder or policy .safetensors file.")],
-    episodes: Annotated[int, typer.Option(help="Held-out QuadRoom episodes to fly.")] = 50,
+    episodes: Annotated[int, typer.Option(help="Held-out QuadRoom episodes to fly."), POSITIVE] = 50,
     env: Annotated[str, typer.Option(help="Evaluation env (QuadRoom, the only goal task so far).")] = "QuadRoom",
     output: Annotated[Path | None, typer.Option("-o", "--output", help="Folder for metrics.json.")] = None,
 ) -> None:
@@ -26,8 +29,6 @@ def eval_policy_command(
 
     if env.lower() not in ("quadroom", "mghdata/quadroom-v0"):
         raise BadArgumentError(f"--env {env!r}: policies of `train ddpg` fly QuadRoom")
-    if episodes < 1:
-        raise BadArgumentError("--episodes must be at least 1")
     r = eval_policy(run, episodes, output)
     time_s = "n/a" if r["time_to_target_s"] is None else f"{r['time_to_target_s']:.1f} s"
     typer.echo(f"{run}: success {r['success_rate']:.0%}, collision {r['collision_rate']:.0%}, timeout "
@@ -35,6 +36,7 @@ def eval_policy_command(
 
 
 @eval_app.command("study")
+@checked("train.mgh:MghConfig")
 def eval_study(
     dataset: Annotated[Path, typer.Option(help="The full expert dataset (subsets are drawn from it).")],
     output: Output,
@@ -43,13 +45,13 @@ def eval_study(
     = False,
     sizes: Annotated[str, typer.Option(help="Expert-data sizes, comma-separated (the paper's by default).")]
     = "2000,5000,8000,10000",
-    seeds: Annotated[int, typer.Option(help="Seeds per setting.")] = 3,
+    seeds: Annotated[int, typer.Option(help="Seeds per setting."), POSITIVE] = 3,
     real_samples: Annotated[int, typer.Option(help="Real samples each run flies.")] = 10_000,
     work: Annotated[Path | None, typer.Option(help="Folder with data-N / gan-N (e.g. an `eval homography "
                                                    "--study` work folder) to reuse (default: OUTPUT/work).")] = None,
-    jobs: Annotated[int, typer.Option(help="Runs at once (one process each).")] = 2,
-    gan_epochs: Annotated[int, typer.Option(help="Epochs of each world model made here (as `train gan --steps`).")]
-    = 20,
+    jobs: Annotated[int, typer.Option(help="Runs at once (one process each)."), POSITIVE] = 2,
+    gan_epochs: Annotated[int, typer.Option(help="Epochs of each world model made here (as `train gan --steps`)."),
+                          POSITIVE] = 20,
     config: Annotated[Path | None, typer.Option(help="YAML file of `train ddpg` settings for every run (e.g. "
                                                      "`policy_average: 0.002`); the study's own (dataset, variant, "
                                                      "world model, real samples, seed, threads) are kept.")] = None,
@@ -66,8 +68,6 @@ def eval_study(
     from mghdata.cli.options import build_config, read_config
     from train.mgh import MghConfig
 
-    if seeds < 1 or jobs < 1 or gan_epochs < 1:
-        raise BadArgumentError("--seeds, --jobs and --gan-epochs must be at least 1")
     sizes_list = int_list(sizes, "--sizes")
     if not sizes_list or min(sizes_list) < 1:
         raise BadArgumentError(f"--sizes must list positive sample counts, got {sizes!r}")
@@ -85,12 +85,14 @@ def eval_study(
 
 
 @eval_app.command("coverage")
+@checked()
 def eval_coverage_command(
     runs: Annotated[list[Path] | None, typer.Argument(help="Coverage training runs (one per seed and algorithm).")]
     = None,
     output: Output = Path("reports/coverage"),
     greedy: Annotated[bool, typer.Option("--greedy/--no-greedy", help="Include the greedy baseline.")] = True,
-    greedy_runs: Annotated[int, typer.Option(help="Test episodes of the greedy baseline (shadowing seeds).")] = 10,
+    greedy_runs: Annotated[int, typer.Option(help="Test episodes of the greedy baseline (shadowing seeds)."),
+                           POSITIVE] = 10,
     overwrite: Overwrite = False,
 ) -> None:
     """Fly every checkpoint of each run on the fixed test trace; SINR CDFs, outages, training curves and times.
@@ -109,13 +111,14 @@ def eval_coverage_command(
 
 
 @eval_app.command("tactical")
+@checked()
 def eval_tactical_command(
     runs: Annotated[list[Path], typer.Argument(help="`train bc` / `train ppo` run folders.")],
     output: Output = Path("reports/cgf"),
-    episodes: Annotated[int, typer.Option(help="Held-out engagements per run and baseline.")] = 100,
+    episodes: Annotated[int, typer.Option(help="Held-out engagements per run and baseline."), POSITIVE] = 100,
     deterministic: Annotated[bool, typer.Option("--deterministic", help="Fly mean manoeuvres and the most "
                                                                         "likely tactical actions.")] = False,
-    smoothing: Annotated[int, typer.Option(help="Episodes in the training curves' moving average.")] = 20,
+    smoothing: Annotated[int, typer.Option(help="Episodes in the training curves' moving average."), POSITIVE] = 20,
     overwrite: Overwrite = False,
 ) -> None:
     """Fly BC and PPO runs against the rule-based F-16s' figures; curves as the paper's Figures 5-8.
@@ -124,8 +127,6 @@ def eval_tactical_command(
     """
     from eval.tactical import eval_tactical
 
-    if episodes < 1 or smoothing < 1:
-        raise BadArgumentError("--episodes and --smoothing must be at least 1")
     metrics = eval_tactical(runs, output, episodes, smoothing=smoothing, deterministic=deterministic,
                             overwrite=overwrite)
     for scenario, base in metrics["baselines"].items():
@@ -138,14 +139,15 @@ def eval_tactical_command(
 
 
 @eval_app.command("homography")
+@checked("eval.homography:HomographyConfig")
 def eval_homography_command(
     dataset: Annotated[Path, typer.Option(help="LeRobot dataset to score on (held-out data).")],
     output: Output,
     world_model: Annotated[list[Path] | None, typer.Option(help="World-model run(s) to score.")] = None,
     study: Annotated[str | None, typer.Option(help="Sizes for the RQ3 study, e.g. 2000,5000,8000,10000.")] = None,
     val: Annotated[Path | None, typer.Option(help="Study only: held-out dataset (default: 15% of DATASET).")] = None,
-    steps: Annotated[int, typer.Option(help="Study only: training epochs per model.")] = 20,
-    pairs: Annotated[int, typer.Option(help="Transitions to score per model.")] = 500,
+    steps: Annotated[int, typer.Option(help="Study only: training epochs per model."), POSITIVE] = 20,
+    pairs: Annotated[int, typer.Option(help="Transitions to score per model."), POSITIVE] = 500,
     tau: Annotated[float, typer.Option(help="Reprojection error (pixels) that counts as completely wrong.")] = 3.0,
     min_inliers: Annotated[int, typer.Option(help="Inliers a homography needs to count.")] = 10,
     upscale: Annotated[int, typer.Option(help="Upscale frames before SIFT (2 or 4 for low-texture footage).")] = 1,
@@ -183,11 +185,12 @@ def eval_homography_command(
 
 
 @app.command()
+@checked("train.mgh:MghConfig")
 def demo(
     output: Annotated[Path, typer.Option("-o", "--output", help="Folder for the demo's files.")] = Path("demo"),
-    samples: Annotated[int, typer.Option(help="Samples to record.")] = 2000,
+    samples: Annotated[int, typer.Option(help="Samples to record."), POSITIVE] = 2000,
     seed: Annotated[int, typer.Option(help="Seed of the flights.")] = 1,
-    gan_epochs: Annotated[int, typer.Option(help="Epochs of world-model training.")] = 5,
+    gan_epochs: Annotated[int, typer.Option(help="Epochs of world-model training."), POSITIVE] = 5,
     real_samples: Annotated[int, typer.Option(help="Real samples MGH flies while training.")] = 1000,
     overwrite: Overwrite = False,
 ) -> None:

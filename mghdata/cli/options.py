@@ -6,12 +6,17 @@ docstring and the default from the dataclass (shown, never restated). Every stag
 the shared flags of DESIGN.md: ``-o``, ``--config``, ``--overwrite``, ``--resume``, and
 ``--steps``/``--seed``/``--device`` for the fields that hold them. Resolution order: the
 dataclass default, then ``--config FILE`` (unknown keys refused), then the flags given;
-``--resume`` starts from the run's own ``config.yaml`` instead.
+``--resume`` starts from the run's own ``config.yaml`` instead. Every value, from the file or a flag, is
+held to its field's declaration (:mod:`mghdata.schema`: type and bounds) before the stage sees it, so a
+mistake is one line naming the file or the flag. :func:`checked` does the same for the options of the
+commands that have no config class.
 """
 
 from __future__ import annotations
 
 import ast
+import functools
+import importlib
 import inspect
 import textwrap
 import types
@@ -24,6 +29,7 @@ from typing import Annotated, Any
 import typer
 
 from mghdata.errors import BadArgumentError
+from mghdata.schema import Bounds, check, check_fields, constrained
 
 RUN_FOLDER_KEYS = {"provenance", "architecture"}
 """Keys a run's ``config.yaml`` holds beside the settings, so a run's config can be given back to ``--config``."""
@@ -65,10 +71,13 @@ def _default(f: Field) -> Any:
 
 
 def _base_type(annotation: Any) -> Any:
-    """``int | None`` -> ``int``; other annotations as they are."""
+    """``int | None`` -> ``int``, ``Literal["a", "b"]`` -> ``str`` (the field's declaration checks the choice);
+    other annotations as they are."""
     if typing.get_origin(annotation) in (typing.Union, types.UnionType):
         args = [a for a in typing.get_args(annotation) if a is not type(None)]
-        return args[0] if len(args) == 1 else str
+        return _base_type(args[0]) if len(args) == 1 else str
+    if typing.get_origin(annotation) is typing.Literal:
+        return type(typing.get_args(annotation)[0])
     return annotation
 
 
@@ -77,6 +86,11 @@ def _help(doc: str, default: Any) -> str:
         return doc
     shown = "none" if default is None else ("yes" if default is True else "no" if default is False else default)
     return f"{doc} (default: {shown})".strip()  # parentheses: rich reads [brackets] as markup
+
+
+def option_name(flag: Flag) -> str:
+    """The flag's option names, as an error names it: ``--real-samples/--steps``."""
+    return "/".join(name.split("/")[0] for name in flag.names or (f"--{flag.field.replace('_', '-')}",))
 
 
 def _option(flag: Flag, f: Field, hint: Any, doc: str) -> inspect.Parameter:
@@ -92,27 +106,6 @@ def _option(flag: Flag, f: Field, hint: Any, doc: str) -> inspect.Parameter:
                              annotation=Annotated[kind | None, option])
 
 
-def _check_types(cls: type, values: dict, source: str) -> dict:
-    """Values of a YAML config checked against the fields' types (tuples from lists); one line per mistake."""
-    hints = typing.get_type_hints(cls)
-    out = {}
-    for key, value in values.items():
-        kind, optional = _base_type(hints[key]), typing.get_origin(hints[key]) in (typing.Union, types.UnionType)
-        if value is None and optional:
-            out[key] = None
-            continue
-        if typing.get_origin(kind) is tuple and isinstance(value, list):
-            value = tuple(value)
-        ok = {int: lambda v: isinstance(v, int) and not isinstance(v, bool),
-              float: lambda v: isinstance(v, int | float) and not isinstance(v, bool),
-              bool: lambda v: isinstance(v, bool), str: lambda v: isinstance(v, str)}.get(kind, lambda v: True)
-        if not ok(value):
-            name = getattr(kind, "__name__", str(kind))
-            raise BadArgumentError(f"{source}: {key} must be {name}, got {value!r}")
-        out[key] = float(value) if kind is float else value
-    return out
-
-
 def read_config(cls: type, path: Path | None) -> dict:
     """The settings of ``cls`` in a YAML file; a key that is not one of its fields is refused, naming it."""
     import yaml
@@ -120,8 +113,8 @@ def read_config(cls: type, path: Path | None) -> dict:
     if path is None:
         return {}
     try:
-        values = yaml.safe_load(path.read_text()) or {}
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        values = yaml.safe_load(path.read_text()) or {}  # safe_load: no tag builds an object
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, RecursionError) as exc:  # RecursionError: [[[[...
         raise BadArgumentError(f"{path}: unreadable config ({exc.__class__.__name__})") from None
     if not isinstance(values, dict):
         raise BadArgumentError(f"{path}: a config file must be a YAML mapping of settings")
@@ -130,7 +123,7 @@ def read_config(cls: type, path: Path | None) -> dict:
     if unknown:
         raise BadArgumentError(f"{path}: unknown setting{'s' if len(unknown) > 1 else ''} "
                                f"{', '.join(unknown)} (not fields of {cls.__name__})")
-    return _check_types(cls, {k: v for k, v in values.items() if k in names}, str(path))
+    return check_fields(cls, {k: v for k, v in values.items() if k in names}, f"{path}: ", partial=True)
 
 
 def build_config(cls: type, config: Path | None, flags: dict, **fixed: Any) -> Any:
@@ -157,7 +150,7 @@ def stage_command(cls: type, flags: list[Flag], run: Callable[..., None], doc: s
     """A typer command over ``cls``: one option per ``flags`` entry plus the shared flags; it builds the
     config (or reloads it with ``--resume``) and calls ``run(cfg, overwrite=, resume=)``. ``fixed`` maps the
     given flags to fields the command sets itself (e.g. the output folder)."""
-    hints = typing.get_type_hints(cls)
+    hints, declared = typing.get_type_hints(cls), typing.get_type_hints(cls, include_extras=True)
     docs = field_docs(cls)
     by_name = {f.name: f for f in fields(cls)}
     params = [_option(flag, by_name[flag.field], hints[flag.field], docs.get(flag.field, "")) for flag in flags]
@@ -170,6 +163,9 @@ def stage_command(cls: type, flags: list[Flag], run: Callable[..., None], doc: s
 
         output, config = values.pop("output"), values.pop("config")
         overwrite, resume = values.pop("overwrite"), values.pop("resume")
+        for flag in flags:  # before the run's config or the file: the message names the flag given
+            if values[flag.field] is not None:
+                values[flag.field] = check(declared[flag.field], values[flag.field], option_name(flag))
         extra = fixed(values) if fixed else {}
         missing = [f"--{f.field.replace('_', '-')}" for f in flags if f.required and values[f.field] is None]
         if missing and not resume:
@@ -186,3 +182,51 @@ def stage_command(cls: type, flags: list[Flag], run: Callable[..., None], doc: s
     command.__annotations__ = {p.name: p.annotation for p in params}
     command.__doc__ = doc
     return command
+
+
+def checked(*configs: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """A command whose options are held to their declarations before it runs, so that a hostile value is one
+    line naming the option: the bounds in the option's ``Annotated`` metadata (``Annotated[int,
+    typer.Option(...), NON_NEGATIVE]``) or, for an option named as a field of one of ``configs``
+    (``"module:Class"``, imported when the command runs: ``--help`` need not load torch), that field's
+    declaration (``eval homography --tau`` is ``HomographyConfig.tau``)."""
+
+    def decorate(command: Callable[..., Any]) -> Callable[..., Any]:
+        @functools.cache
+        def rules() -> dict[str, tuple[Any, str]]:
+            fields_of: dict[str, Any] = {}
+            for spec in reversed(configs):
+                module, _, name = spec.partition(":")
+                fields_of.update(typing.get_type_hints(getattr(importlib.import_module(module), name),
+                                                       include_extras=True))
+            found = {}
+            for name, hint in typing.get_type_hints(command, include_extras=True).items():
+                metadata = typing.get_args(hint)[1:] if typing.get_origin(hint) is Annotated else ()
+                declared = hint if any(isinstance(m, Bounds) for m in metadata) else fields_of.get(name)
+                if declared is not None and constrained(declared):  # a count's range, not a path's type
+                    found[name] = (declared, _option_label(name, metadata))
+            return found
+
+        @functools.wraps(command)
+        def run(*args: Any, **kwargs: Any) -> Any:
+            for name, (declared, label) in rules().items():
+                if kwargs.get(name) is not None:
+                    kwargs[name] = check(declared, kwargs[name], label)
+            return command(*args, **kwargs)
+
+        return run
+
+    return decorate
+
+
+def _option_label(name: str, metadata: tuple) -> str:
+    """How the command line spells a parameter: its long option name, or the argument's name in capitals."""
+    for info in metadata:
+        if isinstance(info, typer.models.ArgumentInfo):
+            return name.upper()
+        if isinstance(info, typer.models.OptionInfo):
+            names = [info.default, *(info.param_decls or ())]
+            for spelled in names:
+                if isinstance(spelled, str) and spelled.startswith("--"):
+                    return spelled.split("/")[0]
+    return f"--{name.replace('_', '-')}"

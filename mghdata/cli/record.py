@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
@@ -11,7 +13,9 @@ import typer
 
 from mghdata.cli.app import Output, Overwrite, app, finish_recording
 from mghdata.cli.app import camera_size as parse_camera_size
+from mghdata.cli.options import checked
 from mghdata.errors import BadArgumentError
+from mghdata.schema import NON_NEGATIVE, POSITIVE, SEED, Bounds, check_fits
 
 
 class Source(StrEnum):
@@ -23,6 +27,7 @@ class Source(StrEnum):
 
 
 @app.command()
+@checked()
 def record(
     ctx: typer.Context,
     output: Output,
@@ -36,18 +41,19 @@ def record(
                                             "static; tactical: rules (= expert, the rule-based F-16s), "
                                             "random or policy:RUN (a `train bc`/`train ppo` run).")] = "expert",
     samples: Annotated[int | None, typer.Option(help="Stop after this many control steps (finishing the "
-                                                     "episode).")] = None,
-    episodes: Annotated[int | None, typer.Option(help="Stop after this many episodes.")] = None,
-    duration: Annotated[float | None, typer.Option(help="Stop after this many seconds of flight.")] = None,
-    seed: Annotated[int | None, typer.Option(help="Seed: the same seed flies the same flights.")] = None,
+                                                     "episode)."), POSITIVE] = None,
+    episodes: Annotated[int | None, typer.Option(help="Stop after this many episodes."), POSITIVE] = None,
+    duration: Annotated[float | None, typer.Option(help="Stop after this many seconds of flight."), POSITIVE] = None,
+    seed: Annotated[int | None, typer.Option(help="Seed: the same seed flies the same flights."), SEED] = None,
     max_steps: Annotated[int, typer.Option(help="Episode time limit in control steps (0.2 s each); tactical: "
-                                                "1 s steps, default the scenario's (250).")] = 100,
+                                                "1 s steps, default the scenario's (250)."), POSITIVE] = 100,
     camera_size: Annotated[str, typer.Option(help="Simulated camera resolution WxH (the Tello's is "
                                                   "960x720).")] = "320x240",
     camera_fps: Annotated[float, typer.Option(help="Simulated camera rate; a multiple of the 5 Hz "
-                                                   "control rate.")] = 15.0,
-    wind: Annotated[float, typer.Option(help="Mean wind speed in m/s (simulator).")] = 0.0,
-    gust: Annotated[float, typer.Option(help="Wind gust standard deviation in m/s (simulator).")] = 0.0,
+                                                   "control rate."), POSITIVE] = 15.0,
+    wind: Annotated[float, typer.Option(help="Mean wind speed in m/s (simulator)."), NON_NEGATIVE] = 0.0,
+    gust: Annotated[float, typer.Option(help="Wind gust standard deviation in m/s (simulator)."),
+                    NON_NEGATIVE] = 0.0,
     test_trace: Annotated[bool, typer.Option("--test-trace", help="coverage: fly the fixed test user trace "
                                                                   "of `eval coverage`.")] = False,
     scenario: Annotated[str, typer.Option(help="tactical: a built-in scenario (a2a-3v3, a2g-3v3, a2g-3v2) or a "
@@ -55,9 +61,11 @@ def record(
     random_starts: Annotated[bool, typer.Option("--random-starts", help="tactical: randomise every episode's "
                                                                         "start (the scenario's randomise: "
                                                                         "block).")] = False,
-    num_envs: Annotated[int, typer.Option(help="tactical: episodes flown at once (vectorised).")] = 16,
-    image_every: Annotated[int, typer.Option(help="tactical: a top-down picture every N steps on "
-                                                  "/tactical/image (0: none, ~5x faster).")] = 1,
+    num_envs: Annotated[int, typer.Option(help="tactical: episodes flown at once (vectorised)."),
+                        Bounds(1, 4096)] = 16,
+    image_every: Annotated[int, typer.Option(help="tactical: a top-down picture (/tactical/image) and the "
+                                                  "3-D scene (/scene) every N steps (0: neither, ~5x faster)."),
+                           NON_NEGATIVE] = 1,
     tello_host: Annotated[str, typer.Option(help="tello: the drone's address (`mghdata emulate tello`: "
                                                  "127.0.0.1).")] = "192.168.10.1",
     mavlink_url: Annotated[str, typer.Option(help="mavlink: a pymavlink connection string (ArduPilot SITL and "
@@ -100,7 +108,7 @@ def record(
                          num_envs, None if given is not None and given.name == "DEFAULT" else max_steps, image_every,
                          overwrite)
         return
-    from mghdata.outputs import check_output, remove_path
+    from mghdata.outputs import check_output
     from mghdata.recorder import RecordBudget
     from mghdata.recorder import record as run_record
     from mghdata.vehicles.make import make_vehicle
@@ -112,11 +120,13 @@ def record(
                     tello_host=tello_host, mavlink_url=mavlink_url, camera=camera)
     vehicle = make_vehicle("sim", **settings) if source == Source.sim else None  # bad settings fail first
     flyer = quad_pilot(pilot)
-    remove_path(check_output(output, overwrite))
-    if vehicle is None:
-        vehicle = make_vehicle(source.value, **settings)
-    with vehicle:  # a Tello or an autopilot lands and lets go of its link whatever happens
-        summary = run_record(vehicle, flyer, output, budget, seed=seed, source=source.value)
+    check_output(output, overwrite)  # before a real vehicle is connected to
+    with recording(output, overwrite) as log:
+        if vehicle is None:
+            vehicle = make_vehicle(source.value, **settings)
+        with vehicle:  # a Tello or an autopilot lands and lets go of its link whatever happens
+            summary = run_record(vehicle, flyer, log, budget, seed=seed, source=source.value)
+        _refuse_empty(log, summary.interrupted)
     finish_recording(f"{summary.episodes} episodes, {summary.samples} samples, success rate "
                      f"{summary.success_rate:.0%} -> {summary.path}", summary.interrupted)
 
@@ -125,21 +135,20 @@ def _record_coverage(output: Path, pilot: str, episodes: int, seed: int | None, 
                      overwrite: bool) -> None:
     from mghdata.coverage.env import CoverageEnv
     from mghdata.coverage.log import record_coverage
-    from mghdata.outputs import check_output, remove_path
     from train.discrete import TEST_TRACE_SEED
     from train.pilots import coverage_pilot
 
     act, settings = coverage_pilot(pilot, seed)
     env = CoverageEnv(fixed_trace_seed=TEST_TRACE_SEED if test_trace else None, **settings)
-    remove_path(check_output(output, overwrite))
-    rec = record_coverage(env, act, output, episodes, seed=seed, pilot_name=pilot)
+    with recording(output, overwrite) as log:
+        rec = record_coverage(env, act, log, episodes, seed=seed, pilot_name=pilot)
+        _refuse_empty(log, rec.interrupted)
     finish_recording(f"{rec.episodes} episodes, {rec.steps} steps, mean SINR {rec.mean_sinr_db:.2f} dB -> "
                      f"{rec.path}", rec.interrupted)
 
 
 def _record_tactical(output: Path, pilot: str, episodes: int, seed: int | None, scenario: str, random_starts: bool,
                      num_envs: int, max_steps: int | None, image_every: int, overwrite: bool) -> None:
-    from mghdata.outputs import check_output, remove_path
     from mghdata.tactical.log import make_env, record_tactical
     from train.pilots import tactical_pilot
 
@@ -149,17 +158,55 @@ def _record_tactical(output: Path, pilot: str, episodes: int, seed: int | None, 
         raise BadArgumentError(f"--episodes must be at least 1, got {episodes}")
     if num_envs < 1:
         raise BadArgumentError(f"--num-envs must be at least 1, got {num_envs}")
-    remove_path(check_output(output, overwrite))
-    rec = record_tactical(scenario, output, episodes, flyer, seed=seed, random_start=random_starts,
-                          num_envs=num_envs, max_steps=max_steps, image_every=image_every,
-                          pilot_name={"expert": "rules"}.get(pilot, pilot))
+    with recording(output, overwrite) as log:
+        rec = record_tactical(scenario, log, episodes, flyer, seed=seed, random_start=random_starts,
+                              num_envs=num_envs, max_steps=max_steps, image_every=image_every,
+                              pilot_name={"expert": "rules"}.get(pilot, pilot))
+        _refuse_empty(log, rec.interrupted)
     outcomes = ", ".join(f"{k} {v}" for k, v in sorted(rec.outcomes.items()))
     finish_recording(f"{rec.episodes} episodes ({outcomes}), {rec.samples} samples in {rec.wall_s:.1f} s "
                      f"({rec.samples_per_s:,.0f} samples/s) -> {rec.path}", rec.interrupted)
 
 
+@contextmanager
+def recording(output: Path, overwrite: bool) -> Iterator[Path]:
+    """Record at ``output`` itself, claimed: a second ``record`` to the same ``-o`` is refused while this one
+    runs. The log is written where it stays, so what a ``kill -9`` leaves is where the user looks (and
+    ``mghdata dataset recover`` salvages it); a recording cut short (Ctrl-C, SIGTERM, a lost link) is closed
+    there with everything it captured. One that fails or stops before its first message leaves nothing at
+    ``output``, and an output it was to replace (``--overwrite``) stays as it was until then."""
+    from mghdata.outputs import output_in_place
+
+    with output_in_place(output, overwrite, complete=has_messages) as log:
+        yield log
+
+
+def has_messages(log: Path) -> bool:
+    """Whether ``log`` holds at least one message, finished or cut short (what ``dataset recover`` salvages)."""
+    import struct
+
+    import zstandard
+    from mcap.exceptions import McapError
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+
+    try:
+        with open(log, "rb") as f:
+            return any(isinstance(record, Message) for record in StreamReader(f).records)
+    except (OSError, ValueError, EOFError, struct.error, McapError, zstandard.ZstdError):
+        return False  # cut short: whether a message came before the cut is what counts, and none did
+
+
+def _refuse_empty(log: Path, interrupted: bool) -> None:
+    """A recording stopped before its first message is not kept: say so, and exit 130 (nothing is moved)."""
+    if interrupted and not has_messages(log):
+        typer.echo("interrupted before anything was recorded; nothing written", err=True)
+        raise typer.Exit(130)
+
+
 @app.command()
-def target(output: Output, pixels: Annotated[int, typer.Option(help="Image side in pixels.")] = 2000,
+@checked()
+def target(output: Output, pixels: Annotated[int, typer.Option(help="Image side in pixels."), Bounds(100)] = 2000,
            overwrite: Overwrite = False) -> None:
     """Write the printable target marker (ArUco 4x4_50, id 0) as a PNG.
 
@@ -169,11 +216,14 @@ def target(output: Output, pixels: Annotated[int, typer.Option(help="Image side 
     """
     import cv2
 
-    from mghdata.outputs import check_output
+    from mghdata.outputs import check_output, staged_output
     from mghdata.quadroom.target import marker_image
 
-    if pixels < 100:
-        raise BadArgumentError("--pixels must be at least 100")
+    if not cv2.haveImageWriter(str(output)):
+        raise BadArgumentError(f"{output}: not an image file name OpenCV can write (give .png, .jpg, .bmp or .tif)")
+    check_fits(3 * pixels**2, f"--pixels {pixels}")
     check_output(output, overwrite)
-    cv2.imwrite(str(output), cv2.cvtColor(marker_image(pixels), cv2.COLOR_RGB2BGR))
+    _, image = cv2.imencode(output.suffix, cv2.cvtColor(marker_image(pixels), cv2.COLOR_RGB2BGR))
+    with staged_output(output, overwrite) as staging:
+        staging.write_bytes(image.tobytes())
     typer.echo(f"target marker -> {output}")

@@ -10,24 +10,27 @@ import typer
 
 from mghdata.cli.app import Overwrite, emulate_app, sim_app
 from mghdata.cli.app import camera_size as camera_size_of
+from mghdata.cli.options import checked
 from mghdata.errors import BadArgumentError
+from mghdata.schema import NON_NEGATIVE, PORT, POSITIVE, SEED, Bounds
 
 
 @sim_app.command("tactical")
+@checked()
 def sim_tactical(
     scenario: Annotated[str, typer.Option(help="A built-in scenario (a2a-3v3, a2g-3v3, a2g-3v2) or a scenario "
                                                "YAML file.")] = "a2a-3v3",
     pilot: Annotated[str, typer.Option(help="Who flies the agents: rules (the rule-based F-16s), random or "
                                             "policy:RUN (a `train bc`/`train ppo` run).")] = "rules",
-    seed: Annotated[int | None, typer.Option(help="Seed: the same seed flies the same episode.")] = None,
+    seed: Annotated[int | None, typer.Option(help="Seed: the same seed flies the same episode."), SEED] = None,
     random_start: Annotated[bool, typer.Option("--random-start", help="Randomise the start.")] = False,
     max_steps: Annotated[int | None, typer.Option(help="Episode horizon in 1 s steps (default: the "
-                                                       "scenario's, 250).")] = None,
+                                                       "scenario's, 250)."), POSITIVE] = None,
     render: Annotated[Path | None, typer.Option(help="Write a self-contained HTML replay (animated top-down "
                                                      "view, event list) here.")] = None,
     from_log: Annotated[Path | None, typer.Option(help="Replay an episode of this tactical log instead of "
                                                        "flying one.")] = None,
-    episode: Annotated[int, typer.Option(help="With --from-log: which episode.")] = 0,
+    episode: Annotated[int, typer.Option(help="With --from-log: which episode."), NON_NEGATIVE] = 0,
     size: Annotated[int, typer.Option(help="Replay picture size in pixels.")] = 480,
     overwrite: Overwrite = False,
 ) -> None:
@@ -57,17 +60,19 @@ def sim_tactical(
 
 
 @emulate_app.command("tello")
+@checked()
 def emulate_tello(
     host: Annotated[str, typer.Option(help="Address to listen on.")] = "127.0.0.1",
-    port: Annotated[int, typer.Option(help="SDK command port.")] = 8889,
-    loss: Annotated[float, typer.Option(help="Probability of dropping each datagram.")] = 0.0,
-    latency: Annotated[float, typer.Option(help="Seconds of delay on everything sent.")] = 0.0,
+    port: Annotated[int, typer.Option(help="SDK command port."), PORT] = 8889,
+    loss: Annotated[float, typer.Option(help="Probability of dropping each datagram."),
+                    Bounds(0, 1, high_open=True)] = 0.0,
+    latency: Annotated[float, typer.Option(help="Seconds of delay on everything sent."), NON_NEGATIVE] = 0.0,
     drop_after: Annotated[float | None, typer.Option(help="Go silent after this many seconds (a lost "
-                                                          "link).")] = None,
+                                                          "link)."), NON_NEGATIVE] = None,
     video_stall_after: Annotated[float | None, typer.Option(help="Stop sending video after this many seconds "
-                                                                 "(state and replies go on).")] = None,
+                                                                 "(state and replies go on)."), NON_NEGATIVE] = None,
     video_stall_for: Annotated[float | None, typer.Option(help="How long the video stall lasts (default: for "
-                                                               "good).")] = None,
+                                                               "good)."), POSITIVE] = None,
     camera_size: Annotated[str, typer.Option(help="Video resolution WxH.")] = "960x720",
 ) -> None:
     """A Tello on this machine until Ctrl-C: SDK commands, 10 Hz state to port 8890, H.264 to port 11111.
@@ -79,10 +84,8 @@ def emulate_tello(
 
     from mghdata.vehicles.emulators.tello import TelloEmulator, TelloEmulatorConfig
 
-    if not 0 <= loss < 1 or latency < 0:
-        raise BadArgumentError(f"--loss must be in [0, 1) and --latency at least 0, got {loss} and {latency}")
-    if video_stall_for is not None and (video_stall_after is None or video_stall_for <= 0):
-        raise BadArgumentError("--video-stall-for needs --video-stall-after and must be more than 0")
+    if video_stall_for is not None and video_stall_after is None:
+        raise BadArgumentError("--video-stall-for needs --video-stall-after")
     config = TelloEmulatorConfig(host=host, command_port=port, camera_size=camera_size_of(camera_size), loss=loss,
                                  latency_s=latency, drop_after_s=drop_after, video_stall_after_s=video_stall_after,
                                  video_stall_for_s=video_stall_for)

@@ -2,8 +2,9 @@
 
 Per step: ``/coverage/state`` (``mghdata.CoverageState``: UAV and user cells,
 every user's SINR, outages, reward), ``/pilot/action`` (the joint action and
-each UAV's move) and ``/coverage/image`` (a top-down render, so Foxglove shows
-the arena); ``/episode`` marks starts and ends. Ctrl-C stops after the step in
+each UAV's move), ``/coverage/image`` (a top-down render, so Foxglove shows
+the arena) and ``/scene`` (``foxglove.SceneUpdate``: UAVs and users for the 3D
+panel, see :mod:`.scene`); ``/episode`` marks starts and ends. Ctrl-C stops after the step in
 progress and leaves a finished, readable file.
 """
 
@@ -17,8 +18,9 @@ import numpy as np
 
 from mghdata import __version__
 from mghdata.coverage.env import CoverageEnv
+from mghdata.coverage.scene import scene_message
 from mghdata.coverage.sim import decode_joint_action
-from mghdata.log.schemas import TOPIC_ACTION, TOPIC_COVERAGE, TOPIC_COVERAGE_IMAGE, TOPIC_EPISODE
+from mghdata.log.schemas import TOPIC_ACTION, TOPIC_COVERAGE, TOPIC_COVERAGE_IMAGE, TOPIC_EPISODE, TOPIC_SCENE
 from mghdata.log.writer import FlightLogWriter
 from mghdata.recorder import StopRequest
 
@@ -84,6 +86,8 @@ def record_coverage(env: CoverageEnv, pilot: CoveragePilot, output: str | Path, 
                     "sinr_db": np.round(info["sinr_db"], 3).tolist(), "mean_sinr_db": info["mean_sinr_db"],
                     "outages": info["outages"], "reward": reward})
                 log.write_image(t, _render(env), topic=TOPIC_COVERAGE_IMAGE, frame_id="arena", fmt="png")
+                log.write_json(TOPIC_SCENE, t, scene_message(env.cfg, info["uavs"].tolist(), info["users"].tolist(),
+                                                             info["sinr_db"].tolist(), t))
                 sinr_sum += info["mean_sinr_db"]
                 steps += 1
             outcome = "timeout" if truncated else "interrupted"

@@ -28,12 +28,19 @@ import cv2
 import numpy as np
 from rich.progress import Progress
 
-from mghdata.errors import BadArgumentError, BadInputError
+from mghdata.errors import BadArgumentError, BadInputError, damaged_input
 from mghdata.lerobot.folder import LeRobotEpisode, LeRobotFolder
 from mghdata.log.reader import FlightLogReader, decode_image
-from mghdata.log.schemas import TOPIC_ACTION, TOPIC_CAMERA, TOPIC_DETECTION, TOPIC_EPISODE, TOPIC_STATE
+from mghdata.log.schemas import (
+    RECORDING_METADATA,
+    TOPIC_ACTION,
+    TOPIC_CAMERA,
+    TOPIC_DETECTION,
+    TOPIC_EPISODE,
+    TOPIC_STATE,
+)
 from mghdata.log.writer import FlightLogWriter
-from mghdata.outputs import staged_output
+from mghdata.outputs import check_output, staged_output
 from mghdata.quadroom.target import DESIRED_GOAL, goal_reached
 from mghdata.vehicles.base import ACTION_NAMES, STATE_NAMES
 
@@ -44,6 +51,8 @@ warnings.filterwarnings("ignore", message="Converting input from bool", category
 TASK = "Fly to the target on the far wall; centre it and fill the frame height with it."
 GOAL_NAMES = ["visible", "cx", "cy", "size"]
 IMAGE_KEY = "observation.image"
+NOT_A_FLIGHT_LOG = "is not a flight log of the form mghdata writes"
+"""What a log whose messages or metadata lack the fields (or the types) this bridge reads is, in an error."""
 
 
 def quad_features(image_size: int, action_dim: int = 4) -> dict:
@@ -76,7 +85,13 @@ class EpisodeSteps:
 
 
 def iter_log_episodes(reader: FlightLogReader) -> Iterator[EpisodeSteps]:
-    """Group a log's messages into episodes of ticks (streams; one episode in memory)."""
+    """Group a log's messages into episodes of ticks (streams; one episode in memory); a message without the
+    fields it should have is one :class:`BadInputError` naming the log."""
+    with damaged_input(reader.path, NOT_A_FLIGHT_LOG):
+        yield from _log_episodes(reader)
+
+
+def _log_episodes(reader: FlightLogReader) -> Iterator[EpisodeSteps]:
     topics = (TOPIC_CAMERA, TOPIC_STATE, TOPIC_DETECTION, TOPIC_ACTION, TOPIC_EPISODE)
     current: EpisodeSteps | None = None
     latest_jpeg: bytes | None = None
@@ -177,22 +192,30 @@ def _lerobot_writing() -> Iterator[None]:
     lerobot 0.4's ``save_episode`` embeds image bytes with a row-by-row ``datasets`` map that
     rebuilds the feature schema for every frame (~2.5 ms a frame: two thirds of a tactical
     conversion's time). Embedding is per row, so a batched map writes the same table; it is
-    swapped in here and put back afterwards.
+    swapped in here and put back afterwards. Its ``write_image`` prints a failed write (a full disk) and goes
+    on without the frame; the one swapped in raises, so the conversion stops there and its staging goes.
     """
     import datasets
     import lerobot.datasets.lerobot_dataset as writer
     from datasets.table import embed_table_storage
+    from lerobot.datasets.image_writer import image_array_to_pil_image
 
     def embed_batched(dataset: datasets.Dataset) -> datasets.Dataset:
         fmt = dataset.format
         return dataset.with_format("arrow").map(embed_table_storage, batched=True).with_format(**fmt)
 
+    def write_image_or_raise(image: object, fpath: Path, compress_level: int = 1) -> None:
+        picture = image_array_to_pil_image(image) if isinstance(image, np.ndarray) else image
+        picture.save(fpath, compress_level=compress_level)
+
     datasets.disable_progress_bars()
     row_by_row, writer.embed_images = writer.embed_images, embed_batched
+    printing, writer.write_image = writer.write_image, write_image_or_raise
     try:
         yield
     finally:
         writer.embed_images = row_by_row
+        writer.write_image = printing
 
 
 def _remove_empty_dirs(path: Path) -> None:
@@ -212,24 +235,47 @@ def _write_dataset(out: Path, overwrite: bool, progress: bool, source: Path, epi
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     written = frames = skipped = 0
-    with staged_output(out, overwrite) as staging, _lerobot_writing(), Progress(disable=not progress) as bar:
+    with (staged_output(out, overwrite, inputs=[source]) as staging, _lerobot_writing(),
+          Progress(disable=not progress) as bar):
         task = bar.add_task("converting episodes", total=None)
         dataset = LeRobotDataset.create(root=staging, use_videos=False, **create)
-        for episode in episodes:
-            if episode is None:
-                skipped += 1
-                continue
-            for frame in episode:
-                dataset.add_frame(frame)
-            dataset.save_episode()
-            written += 1
-            frames += len(episode)
-            bar.advance(task)
-        if written == 0:
-            raise BadInputError("has no complete episode to convert", source)
-        dataset.finalize()
+        try:
+            for episode in episodes:
+                if episode is None:
+                    skipped += 1
+                    continue
+                for frame in episode:
+                    dataset.add_frame(frame)
+                dataset.save_episode()
+                written += 1
+                frames += len(episode)
+                bar.advance(task)
+            if written == 0:
+                raise BadInputError("has no complete episode to convert", source)
+            dataset.finalize()
+        except BaseException:
+            _abandon(dataset)
+            raise
         _remove_empty_dirs(staging / "images")
     return ConversionSummary(out, written, frames, skipped)
+
+
+def _abandon(dataset: object) -> None:
+    """Let go of a half-written ``LeRobotDataset`` without writing to it again: lerobot's destructors flush the
+    episode metadata still buffered (making its folders anew), which must not happen after the staging is gone."""
+    if getattr(dataset, "image_writer", None) is not None:
+        dataset.stop_image_writer()  # its threads write the images still queued: done before the staging goes
+    meta = getattr(dataset, "meta", None)
+    if meta is not None and hasattr(meta, "metadata_buffer"):
+        meta.metadata_buffer.clear()
+    for owner in (dataset, meta):
+        writer = getattr(owner, "writer", None)
+        if writer is not None:
+            owner.writer = None
+            try:
+                writer.close()
+            except Exception:  # a full disk fails the close too; the staging goes anyway
+                pass
 
 
 def mcap_to_lerobot(log_path: str | Path, out: str | Path, image_size: int = 64, repo_id: str | None = None,
@@ -238,37 +284,57 @@ def mcap_to_lerobot(log_path: str | Path, out: str | Path, image_size: int = 64,
     """Convert a flight log to a LeRobot dataset at ``out`` (written whole or not at all)."""
     if not 8 <= image_size <= 1024:
         raise BadArgumentError(f"--image-size must be between 8 and 1024, got {image_size}")
+    check_output(out, overwrite, inputs=[log_path])  # before the log is read, not after
     reader = FlightLogReader(log_path)
     if reader.recording().get("source") == "tactical":
         return tactical_to_lerobot(reader, out, repo_id=repo_id, overwrite=overwrite, progress=progress)
     recording = _check_log(reader)
-    action_dim = len(recording.get("action_names", ACTION_NAMES))
-    desired = np.asarray(recording.get("desired_goal", DESIRED_GOAL), np.float32)
+    with damaged_input(reader.path, f"{NOT_A_FLIGHT_LOG} (its {RECORDING_METADATA} metadata)"):
+        action_dim = len(_strings(recording.get("action_names", ACTION_NAMES)))
+        desired = _vector(recording.get("desired_goal", DESIRED_GOAL), len(GOAL_NAMES))
+        fps = round(float(recording.get("control_rate_hz", 5)))
+        if not 1 <= fps <= 1000 or action_dim < 1:
+            raise ValueError(f"control_rate_hz {fps}, {action_dim} actions")
+        robot_type = str(recording.get("vehicle", "quadcopter"))
 
     def episodes() -> Iterator[list[dict] | None]:
-        for episode, images in _prepared_episodes(reader, image_size, workers):
-            n = min(len(episode.actions), len(episode.states) - 1, len(episode.goals) - 1)
-            if n < 1:
-                yield None
-                continue
-            terminated = episode.outcome in ("success", "collision")
-            yield [{
-                IMAGE_KEY: images[k],
-                "observation.state": np.asarray(episode.states[k], np.float32),
-                "observation.achieved_goal": np.asarray(episode.goals[k], np.float32),
-                "observation.desired_goal": desired,
-                "action": np.zeros(action_dim, np.float32) if k == n else np.asarray(episode.actions[k], np.float32),
-                "next.reward": np.array([0.0 if k == n else episode.rewards[k + 1]], np.float32),
-                "next.done": np.array([terminated and k >= n - 1]),
-                "next.success": np.array([False if k == n else episode.successes[k + 1]]),
-                "task": TASK,
-            } for k in range(n + 1)]
+        with damaged_input(reader.path, NOT_A_FLIGHT_LOG):
+            for episode, images in _prepared_episodes(reader, image_size, workers):
+                n = min(len(episode.actions), len(episode.states) - 1, len(episode.goals) - 1)
+                if n < 1:
+                    yield None
+                    continue
+                terminated = episode.outcome in ("success", "collision")
+                yield [{
+                    IMAGE_KEY: images[k],
+                    "observation.state": _vector(episode.states[k], len(STATE_NAMES)),
+                    "observation.achieved_goal": _vector(episode.goals[k], len(GOAL_NAMES)),
+                    "observation.desired_goal": desired,
+                    "action": np.zeros(action_dim, np.float32) if k == n else _vector(episode.actions[k], action_dim),
+                    "next.reward": _vector([0.0 if k == n else episode.rewards[k + 1]], 1),
+                    "next.done": np.array([terminated and k >= n - 1]),
+                    "next.success": np.array([False if k == n else bool(episode.successes[k + 1])]),
+                    "task": TASK,
+                } for k in range(n + 1)]
 
     out = Path(out)
     return _write_dataset(out, overwrite, progress, reader.path, episodes(), repo_id=repo_id or f"mghdata/{out.name}",
-                          fps=round(float(recording.get("control_rate_hz", 5))),
-                          features=quad_features(image_size, action_dim),
-                          robot_type=recording.get("vehicle", "quadcopter"), image_writer_threads=image_writer_threads)
+                          fps=fps, features=quad_features(image_size, action_dim), robot_type=robot_type,
+                          image_writer_threads=image_writer_threads)
+
+
+def _vector(values: object, size: int) -> np.ndarray:
+    """``values`` as a float32 vector of ``size`` numbers, or a ``ValueError`` saying what it is."""
+    array = np.asarray(values, np.float32)
+    if array.shape != (size,):
+        raise ValueError(f"expected {size} numbers, got {str(values)[:40]}")
+    return array
+
+
+def _strings(values: object) -> list[str]:
+    if not isinstance(values, list | tuple) or not all(isinstance(v, str) for v in values):
+        raise TypeError(f"expected a list of names, got {str(values)[:40]}")
+    return values
 
 
 def tactical_to_lerobot(log: str | Path | FlightLogReader, out: str | Path, repo_id: str | None = None,
@@ -288,10 +354,13 @@ def tactical_to_lerobot(log: str | Path | FlightLogReader, out: str | Path, repo
 
     reader = log if isinstance(log, FlightLogReader) else FlightLogReader(log)
     recording = check_tactical_log(reader)
-    features = tactical_features(recording)
-    agents = list(recording["agents"])
-    n_mask = features["action.mask"]["shape"][0]
-    description = recording.get("scenario_description") or recording.get("scenario", "tactical")
+    with damaged_input(reader.path, f"{NOT_A_FLIGHT_LOG} (its {RECORDING_METADATA} metadata)"):
+        features = tactical_features(recording)
+        agents = _strings(recording["agents"])
+        n_mask, n_obs = features["action.mask"]["shape"][0], features["observation.state"]["shape"][0]
+        description = str(recording.get("scenario_description") or recording.get("scenario", "tactical"))
+        fps = max(round(float(recording.get("control_rate_hz", 1))), 1)
+        robot_type = str(recording.get("vehicle", "tactical-sim"))
     topics = (TOPIC_EPISODE, TOPIC_TACTICAL_OBSERVATION, TOPIC_ACTION, TOPIC_TACTICAL_REWARD)
 
     def frame(ep: object, a: int, k: int, n: int, terminated: bool, text: str) -> dict:
@@ -302,11 +371,11 @@ def tactical_to_lerobot(log: str | Path | FlightLogReader, out: str | Path, repo
                                 f"the recording says {n_mask}", reader.path)
         act = None if last else ep.actions[agent][k]
         return {
-            "observation.state": np.asarray(ep.observations[agent][k], np.float32),
-            "action": np.zeros(3, np.float32) if last else np.asarray(act["manoeuvre"], np.float32),
-            "action.tactical": np.zeros(3, np.int64) if last else np.asarray(act["tactical"], np.int64),
+            "observation.state": _vector(ep.observations[agent][k], n_obs),
+            "action": np.zeros(3, np.float32) if last else _vector(act["manoeuvre"], 3),
+            "action.tactical": np.zeros(3, np.int64) if last else _vector(act["tactical"], 3).astype(np.int64),
             "action.mask": mask,
-            "next.reward": np.array([0.0 if last else ep.rewards[agent][k]["reward"]], np.float32),
+            "next.reward": _vector([0.0 if last else ep.rewards[agent][k]["reward"]], 1),
             "next.done": np.array([terminated and k >= n - 1]),
             "agent_index": np.array([a], np.int64),
             "log_episode": np.array([ep.index], np.int64),
@@ -314,18 +383,18 @@ def tactical_to_lerobot(log: str | Path | FlightLogReader, out: str | Path, repo
         }
 
     def episodes() -> Iterator[list[dict] | None]:
-        for ep in iter_tactical_episodes(reader, topics):
-            terminated = ep.outcome in TERMINAL_OUTCOMES
-            for a, agent in enumerate(agents):
-                n = min(len(ep.actions.get(agent, [])), len(ep.rewards.get(agent, [])),
-                        len(ep.observations.get(agent, [])) - 1, len(ep.masks.get(agent, [])) - 1)
-                text = f"{recording.get('scenario')}: fly {agent} ({description})"
-                yield [frame(ep, a, k, n, terminated, text) for k in range(n + 1)] if n >= 1 else None
+        with damaged_input(reader.path, NOT_A_FLIGHT_LOG):
+            for ep in iter_tactical_episodes(reader, topics):
+                terminated = ep.outcome in TERMINAL_OUTCOMES
+                for a, agent in enumerate(agents):
+                    n = min(len(ep.actions.get(agent, [])), len(ep.rewards.get(agent, [])),
+                            len(ep.observations.get(agent, [])) - 1, len(ep.masks.get(agent, [])) - 1)
+                    text = f"{recording.get('scenario')}: fly {agent} ({description})"
+                    yield [frame(ep, a, k, n, terminated, text) for k in range(n + 1)] if n >= 1 else None
 
     out = Path(out)
     return _write_dataset(out, overwrite, progress, reader.path, episodes(), repo_id=repo_id or f"mghdata/{out.name}",
-                          fps=max(round(float(recording.get("control_rate_hz", 1))), 1), features=features,
-                          robot_type=recording.get("vehicle", "tactical-sim"))
+                          fps=fps, features=features, robot_type=robot_type)
 
 
 def _is_quad_dataset(folder: LeRobotFolder) -> bool:
@@ -350,6 +419,7 @@ def lerobot_to_mcap(root: str | Path, out: str | Path, episodes: list[int] | Non
     again; other datasets put each image feature on ``/<key>`` as
     ``foxglove.CompressedImage`` and each numeric feature on ``/<key>`` as ``mghdata.Vector``.
     """
+    check_output(out, overwrite, inputs=[root])  # before the dataset is read, not after
     folder = LeRobotFolder(root)
     folder.check_files(episodes)
     ours = _is_quad_dataset(folder)
@@ -363,7 +433,7 @@ def lerobot_to_mcap(root: str | Path, out: str | Path, episodes: list[int] | Non
     out = Path(out)
     frame_ns = round(1e9 / folder.fps)
     count = frames = 0
-    with staged_output(out, overwrite) as staging, Progress(disable=not progress) as bar:
+    with staged_output(out, overwrite, inputs=[folder.root]) as staging, Progress(disable=not progress) as bar:
         task = bar.add_task("converting episodes", total=len(episodes or folder.episode_lengths()))
         with FlightLogWriter(staging, recording) as log:
             t0 = 1_000_000_000

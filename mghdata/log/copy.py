@@ -14,8 +14,10 @@ from mghdata.log.reader import FlightLogReader, LogMessage
 Rewrite = Callable[[LogMessage], bytes]
 
 
-def copy_log(reader: FlightLogReader, out: str | Path, rewrite: Rewrite | None = None) -> int:
-    """Write every schema, channel, metadata and message ``reader`` yields to ``out``.
+def copy_log(reader: FlightLogReader, out: str | Path, rewrite: Rewrite | None = None,
+             chunk_size: int = 1 << 20) -> int:
+    """Write every schema, channel, metadata and message ``reader`` yields to ``out``, in chunks of about
+    ``chunk_size`` bytes.
 
     ``rewrite`` sees each message in file order and returns its new payload.
     Returns the number of messages written.
@@ -24,7 +26,7 @@ def copy_log(reader: FlightLogReader, out: str | Path, rewrite: Rewrite | None =
     channel_ids: dict[int, int] = {}
     count = 0
     with open(out, "wb") as f:
-        writer = Writer(f, compression=CompressionType.ZSTD)
+        writer = Writer(f, compression=CompressionType.ZSTD, chunk_size=chunk_size)
         writer.start(profile="", library=f"mghdata {__version__}")
         for record in reader.records():
             if isinstance(record, Schema) and record.id not in schema_ids:
@@ -41,7 +43,7 @@ def copy_log(reader: FlightLogReader, out: str | Path, rewrite: Rewrite | None =
                     channel = reader.channels[record.channel_id]
                     schema = reader.schemas.get(channel.schema_id)
                     data = rewrite(LogMessage(channel.topic, record.log_time, schema.name if schema else "",
-                                              channel.message_encoding, record.data))
+                                              channel.message_encoding, record.data, reader.path))
                 writer.add_message(channel_ids[record.channel_id], record.log_time, data, record.publish_time,
                                    record.sequence)
                 count += 1

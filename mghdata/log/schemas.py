@@ -2,10 +2,14 @@
 
 Camera frames and poses use Foxglove's protobuf schemas so Foxglove shows them as
 they are; everything else is a JSON message named ``mghdata.<Name>`` whose schema
-is a JSON Schema, so any MCAP tool can read it and Foxglove plots its numbers.
+is a JSON Schema, so any MCAP tool can read it and Foxglove plots its numbers. The 3-D scenes
+(``/scene``, ``/scene/sensors``) are JSON ``foxglove.SceneUpdate`` messages under Foxglove's own JSON Schema
+(:mod:`mghdata.log.foxglove`).
 """
 
 from __future__ import annotations
+
+from mghdata.log.foxglove import json_schema as _foxglove_json_schema
 
 TOPIC_CAMERA = "/camera/image"
 TOPIC_VIDEO = "/camera/video"
@@ -23,6 +27,11 @@ TOPIC_TACTICAL_OBSERVATION = "/tactical/observation"
 TOPIC_TACTICAL_REWARD = "/tactical/reward"
 TOPIC_TACTICAL_EVENTS = "/tactical/events"
 TOPIC_TACTICAL_IMAGE = "/tactical/image"
+TOPIC_SCENE = "/scene"
+"""Tactical and coverage logs: the entities as Foxglove 3D-panel primitives, one whole scene per step."""
+TOPIC_SCENE_SENSORS = "/scene/sensors"
+"""Tactical logs: radar volumes (translucent cones and spheres), apart so the 3D panel can hide them."""
+SCENE_SCHEMA = "foxglove.SceneUpdate"
 
 RECORDING_METADATA = "mghdata.recording"
 WORLD_FRAME = "room"
@@ -231,5 +240,9 @@ TOPIC_SCHEMAS = {
     TOPIC_TACTICAL_OBSERVATION: "mghdata.TacticalObservation",
     TOPIC_TACTICAL_REWARD: "mghdata.TacticalReward",
     TOPIC_TACTICAL_EVENTS: "mghdata.TacticalEvent",
+    TOPIC_SCENE: SCENE_SCHEMA,
+    TOPIC_SCENE_SENSORS: SCENE_SCHEMA,
 }
 """The default schema of each JSON topic; ``/pilot/action`` of a tactical log is ``mghdata.TacticalAction``."""
+
+JSON_SCHEMAS[SCENE_SCHEMA] = _foxglove_json_schema("SceneUpdate")

@@ -74,10 +74,10 @@ def ned_to_enu(position: tuple[float, float, float], rpy: tuple[float, float, fl
 def import_tlog(path: str | Path, out: str | Path, overwrite: bool = False) -> TlogImport:
     """Write the tlog at ``path`` as an MCAP log at ``out`` (all or nothing)."""
     path, out = Path(path), Path(out)
-    check_output(out, overwrite)  # before the scan, not after it
+    check_output(out, overwrite, inputs=[path])  # before the scan, not after it
     records = _Records(_read(path))
     survey = _survey(records, path)
-    with staged_output(out, overwrite) as staging:
+    with staged_output(out, overwrite, inputs=[path]) as staging:
         with FlightLogWriter(staging, survey.recording(path)) as log:
             importer = _Importer(log, survey)
             for t, msg in records:
@@ -144,6 +144,11 @@ class _Records:
             return None
         # An id outside the dialect has no CRC extra to check it by: as likely noise as a message.
         return None if isinstance(msg, mavlink.MAVLink_unknown) else (t_ns, msg)
+
+
+def _finite(*values: float) -> bool:
+    """Whether a pose's numbers are all numbers (a float field of a message may hold NaN or infinity)."""
+    return all(math.isfinite(v) for v in values)
 
 
 def _has_fix(msg: mavlink.MAVLink_global_position_int_message) -> bool:
@@ -259,12 +264,15 @@ class _Importer:
         if name not in ("HEARTBEAT", "STATUSTEXT") and self.vehicle in (None, msg.get_srcSystem()):
             if name == self.position_source:
                 self._position(t, msg)
-            elif name == "ATTITUDE" and self.position is not None and t - self.position_ns <= _POSITION_MAX_AGE_NS:
+            elif (name == "ATTITUDE" and self.position is not None and t - self.position_ns <= _POSITION_MAX_AGE_NS
+                  and _finite(msg.roll, msg.pitch, msg.yaw)):
                 self.log.write_pose(t, *ned_to_enu(self.position, (msg.roll, msg.pitch, msg.yaw)))
                 self.poses += 1
 
     def _position(self, t: int, msg: mavlink.MAVLink_message) -> None:
         if msg.get_type() == "LOCAL_POSITION_NED":
+            if not _finite(msg.x, msg.y, msg.z):  # NaN or infinity: damage, or an estimator that has no fix
+                return
             self.position = (msg.x, msg.y, msg.z)
         elif _has_fix(msg):
             lat, lon = math.radians(msg.lat * 1e-7), math.radians(msg.lon * 1e-7)

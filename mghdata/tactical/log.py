@@ -17,6 +17,9 @@ Topics (schemas in :mod:`mghdata.log.schemas`):
 - ``/tactical/reward`` (``mghdata.TacticalReward``), per step and agent: reward, own hit, enemy hit;
 - ``/tactical/events`` (``mghdata.TacticalEvent``): launches, gun bursts, hits, misses (and why), kills;
 - ``/tactical/image`` (``foxglove.CompressedImage``): a top-down picture (see :mod:`.render`);
+- ``/scene`` and ``/scene/sensors`` (``foxglove.SceneUpdate``), at the steps of the pictures: the entities,
+  missiles and radar volumes for Foxglove's 3D panel (see :mod:`.scene`; ``mghdata foxglove-layout --kind
+  tactical``);
 - ``/episode``: start, and end with the outcome (win, draw, loss, timeout or interrupted).
 
 Ctrl-C (or SIGTERM) stops after the step in progress; episodes in progress are written as they
@@ -39,6 +42,8 @@ from mghdata.log.reader import FlightLogReader
 from mghdata.log.schemas import (
     TOPIC_ACTION,
     TOPIC_EPISODE,
+    TOPIC_SCENE,
+    TOPIC_SCENE_SENSORS,
     TOPIC_TACTICAL_ENTITIES,
     TOPIC_TACTICAL_EVENTS,
     TOPIC_TACTICAL_IMAGE,
@@ -51,6 +56,7 @@ from mghdata.tactical import actions as A
 from mghdata.tactical.observe import OWN_FEATURES, SLOT_FEATURES
 from mghdata.tactical.render import FrameRenderer, encode_png
 from mghdata.tactical.scenario import SIDES, Scenario
+from mghdata.tactical.scene import flight_path_angles, scene_messages
 from mghdata.tactical.vec_env import TacticalVecEnv
 
 MANOEUVRE_NAMES = ("speed_rate", "heading_rate", "altitude_rate")
@@ -395,7 +401,8 @@ class TacticalLogWriter:
         self.log, self.image_every, self.image_size = log, image_every, image_size
         self.scene = recording.get("entities", [])
         self.title = recording.get("scenario", "")
-        self.step_ns = round(float(recording.get("dt_s", 1.0)) * 1e9)
+        self.dt = float(recording.get("dt_s", 1.0))
+        self.step_ns = round(self.dt * 1e9)
         self.t = 0
         self.open_episode: int | None = None
         self.images = 0
@@ -412,6 +419,12 @@ class TacticalLogWriter:
         for k, frame in enumerate(ep.frames):
             t = t0 + k * self.step_ns
             log.write_json(TOPIC_TACTICAL_ENTITIES, t, frame)
+            if self.image_every and (k % self.image_every == 0 or k == n):   # the 3-D view, with the pictures
+                pitch = flight_path_angles(ep.frames[k - 1] if k else None, frame,
+                                           ep.frames[k + 1] if k + 1 < len(ep.frames) else None, self.dt)
+                things, sensors = scene_messages(frame, t, self.scene, pitch)
+                log.write_json(TOPIC_SCENE, t, things)
+                log.write_json(TOPIC_SCENE_SENSORS, t, sensors)
             for ev in events.get(k, ()):
                 log.write_json(TOPIC_TACTICAL_EVENTS, t, ev)
             for agent, observations in ep.observations.items():
@@ -476,7 +489,8 @@ def record_tactical(scenario: str | Path | Scenario, output: str | Path, episode
     """Fly ``episodes`` episodes of ``scenario`` (``num_envs`` at a time) and log them to ``output``.
 
     ``pilot`` flies the agents: ``rules``, ``random`` or a :data:`TacticalPilot`. ``image_every``
-    writes the top-down picture every that many steps (0: none). Always leaves a finished MCAP.
+    writes the top-down picture and the 3-D scene every that many steps (0: neither, for bulk data). Always
+    leaves a finished MCAP.
     """
     if episodes < 1:
         raise BadArgumentError(f"--episodes must be at least 1, got {episodes}")

@@ -7,11 +7,12 @@ a recording holds.
 
 from __future__ import annotations
 
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
-from mghdata.errors import BadArgumentError
-from mghdata.outputs import check_output
+from mghdata.errors import BadArgumentError, damaged_input
+from mghdata.outputs import check_output, staged_output
 from mghdata.tactical.log import (
     TacticalEpisode,
     TacticalPilot,
@@ -24,6 +25,8 @@ from mghdata.tactical.log import (
 from mghdata.tactical.render import replay_html
 from mghdata.tactical.scenario import Scenario
 
+_NOT_A_TACTICAL_LOG = "is not a tactical log of the form mghdata writes"
+
 
 @dataclass
 class Engagement:
@@ -31,8 +34,18 @@ class Engagement:
 
     episode: TacticalEpisode
     recording: dict
+    source: Path | None = None
+    """The log it was read from, if any."""
+
+    def decoding(self) -> AbstractContextManager:
+        """A logged episode's bodies are the log's: what they break is one ``BadInputError`` naming it."""
+        return nullcontext() if self.source is None else damaged_input(self.source, _NOT_A_TACTICAL_LOG)
 
     def summary(self) -> dict[str, object]:
+        with self.decoding():
+            return self._summary()
+
+    def _summary(self) -> dict[str, object]:
         end = self.episode.end or {}
         rec = self.recording
         out: dict[str, object] = {"scenario": rec.get("scenario"), "episode": self.episode.index,
@@ -60,8 +73,9 @@ def simulate(scenario: str | Path | Scenario = "a2a-3v3", pilot: str | TacticalP
 
 
 def from_log(path: str | Path, episode: int = 0) -> Engagement:
-    episode_, recording = read_tactical_episode(path, episode)
-    return Engagement(episode_, recording)
+    with damaged_input(path, _NOT_A_TACTICAL_LOG):
+        episode_, recording = read_tactical_episode(path, episode)
+    return Engagement(episode_, recording, Path(path))
 
 
 def write_replay(engagement: Engagement, output: str | Path, size: int = 480, overwrite: bool = False) -> Path:
@@ -73,9 +87,8 @@ def write_replay(engagement: Engagement, output: str | Path, size: int = 480, ov
     if not ep.frames:
         raise BadArgumentError(f"episode {ep.index} has no frames to replay")
     title = f"{rec.get('scenario', 'tactical')} - episode {ep.index} - {ep.outcome}"
-    page = replay_html(ep.frames, ep.events, title, engagement.summary(), rec.get("entities", ()), size)
-    output.parent.mkdir(parents=True, exist_ok=True)
-    partial = output.with_name(f".{output.name}.partial")
-    partial.write_text(page, encoding="utf-8")
-    partial.replace(output)
+    with engagement.decoding():
+        page = replay_html(ep.frames, ep.events, title, engagement.summary(), rec.get("entities", ()), size)
+    with staged_output(output, overwrite) as staging:
+        staging.write_text(page, encoding="utf-8")
     return output

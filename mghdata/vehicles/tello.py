@@ -36,6 +36,8 @@ from mghdata.vehicles.base import VIDEO_KEY, CameraFrame, Observation, RealVehic
 STATE_FIELDS = ("pitch", "roll", "yaw", "vgx", "vgy", "vgz", "templ", "temph", "tof", "h", "bat", "baro", "time",
                 "agx", "agy", "agz")
 """The SDK 2.0 state string's fields (a RoboMaster TT sends mission-pad fields too; they are ignored)."""
+STATE_LIMIT = 1e6
+"""Above any state field of a Tello (degrees, cm, cm/s, 0.001 g, °C, %, s of flight)."""
 MAX_DATAGRAM = 1460
 """The largest UDP payload of the Tello's video stream."""
 _NAL_START = re.compile(b"\x00\x00\x01(.)", re.DOTALL)
@@ -79,10 +81,12 @@ class TelloConfig:
 
 
 def parse_state(text: str) -> dict[str, float]:
-    """The state string's numbers by field; ``ValueError`` for a packet that is not a whole, finite one."""
+    """The state string's numbers by field; ``ValueError`` for a packet that is not a whole one of plausible
+    numbers (no field of a real one reaches ``STATE_LIMIT``: a larger number, which would overflow the
+    observation's float32, is damage)."""
     items = dict(item.partition(":")[::2] for item in text.strip().split(";") if item)
     values = {name: float(items[name]) for name in STATE_FIELDS if name in items}
-    if len(values) != len(STATE_FIELDS) or not all(np.isfinite(v) for v in values.values()):
+    if len(values) != len(STATE_FIELDS) or not all(abs(v) < STATE_LIMIT for v in values.values()):  # NaN too
         raise ValueError(f"not a Tello state packet: {text[:80]!r}")
     return values
 
@@ -116,6 +120,9 @@ class TelloVehicle(RealVehicle):
         self.address = (config.host, config.command_port)
         self.flying = False
         self.malformed_state_packets = 0
+        self.foreign_datagrams = 0
+        """State and video datagrams from any address but the Tello's, dropped: another host on the network must
+        not feed the safety guard and the log."""
         self.video_decode_errors = 0
         self._stop = threading.Event()
         self._request_lock = threading.Lock()  # one command awaiting its reply at a time
@@ -131,6 +138,7 @@ class TelloVehicle(RealVehicle):
         self._next_tick = time.monotonic()
         try:
             self._commands = self._bind(0, "commands")
+            self._peer = self._connect(self._commands)
             self._start(self._listen_state, self._bind(config.state_port, "state"))
             self.sdk = self._expect_ok("command")
             if config.video:
@@ -292,11 +300,11 @@ class TelloVehicle(RealVehicle):
         self._commands.settimeout(timeout)
         try:
             return self._commands.recv(2048).decode("utf-8", "replace").strip()
-        except TimeoutError:
+        except (TimeoutError, ConnectionRefusedError):  # refused: nothing listens there (yet)
             return None
 
     def _send(self, command: str) -> None:
-        self._commands.sendto(command.encode(), self.address)
+        self._commands.send(command.encode())
         self._last_sent = self._last_command = time.monotonic()
 
     def _drain(self) -> None:
@@ -305,7 +313,7 @@ class TelloVehicle(RealVehicle):
         try:
             while True:
                 self._commands.recv(2048)
-        except BlockingIOError:
+        except (BlockingIOError, ConnectionRefusedError):
             pass
         finally:
             self._commands.setblocking(True)
@@ -326,6 +334,21 @@ class TelloVehicle(RealVehicle):
         self._sockets.append(sock)
         return sock
 
+    def _connect(self, sock: socket.socket) -> str:
+        """Connect the command socket to the Tello, so that only its replies reach it; its IP address, which the
+        state and video listeners accept datagrams from."""
+        try:
+            sock.connect(self.address)
+        except OSError as exc:  # socket.gaierror included: a host name that does not resolve
+            raise VehicleError(f"cannot reach the Tello at {self._where()}: {exc.strerror or exc}") from None
+        return sock.getpeername()[0]
+
+    def _from_the_tello(self, source: tuple[str, int]) -> bool:
+        if source[0] == self._peer:
+            return True
+        self.foreign_datagrams += 1
+        return False
+
     def _start(self, target: object, sock: socket.socket) -> None:
         sock.settimeout(0.1)  # the listeners look at the stop flag this often
         thread = threading.Thread(target=target, args=(sock,), name=f"tello-{target.__name__}", daemon=True)
@@ -336,9 +359,11 @@ class TelloVehicle(RealVehicle):
         """Parse state packets (a malformed one is counted and skipped) and keep the drone from auto-landing."""
         while not self._stop.is_set():
             try:
-                fields = parse_state(sock.recv(4096).decode("ascii"))
-                with self._data_lock:
-                    self._state, self._state_at = fields, time.monotonic()
+                packet, source = sock.recvfrom(4096)
+                if self._from_the_tello(source):
+                    fields = parse_state(packet.decode("ascii"))
+                    with self._data_lock:
+                        self._state, self._state_at = fields, time.monotonic()
             except TimeoutError:
                 pass
             except (UnicodeDecodeError, ValueError):
@@ -353,9 +378,12 @@ class TelloVehicle(RealVehicle):
         started = False  # before an IDR the decoder only complains of a missing PPS
         while not self._stop.is_set():
             try:
-                packets = decoder.parse(sock.recv(65536))
+                datagram, source = sock.recvfrom(65536)
             except TimeoutError:
                 continue
+            if not self._from_the_tello(source):
+                continue
+            packets = decoder.parse(datagram)
             for packet in packets:
                 access_unit, now = bytes(packet), time.time_ns()
                 with self._data_lock:

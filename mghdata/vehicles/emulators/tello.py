@@ -199,14 +199,15 @@ class TelloEmulator:
         return reads.get(word, f"unknown command: {word}")
 
     def _rc(self, args: list[str]) -> None:
-        """Apply ``rc a b c d``; a malformed one is ignored (rc is never answered)."""
+        """Apply ``rc a b c d``; a malformed one is ignored (rc is never answered). The range is checked on the
+        ints: a 400-digit one is no float."""
         try:
-            values = np.array([int(a) for a in args], dtype=float)
+            values = [int(a) for a in args]
         except ValueError:
             return
-        if values.shape == (4,) and np.all(np.abs(values) <= 100) and self.flying and self._maneuver is None:
+        if len(values) == 4 and all(abs(v) <= 100 for v in values) and self.flying and self._maneuver is None:
             with self._lock:
-                self.sim.dynamics.command = values / 100
+                self.sim.dynamics.command = np.array(values, dtype=float) / 100
 
     # -- the flight ----------------------------------------------------------------------------------
 
