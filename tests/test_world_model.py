@@ -478,7 +478,7 @@ def test_learning_rate_holds_then_falls_linearly_to_zero() -> None:
     assert learning_rate(cfg, 0.0) == learning_rate(cfg, 0.5) == 1e-3
     assert learning_rate(cfg, 0.75) == pytest.approx(5e-4) and learning_rate(cfg, 1.0) == 0.0
     assert learning_rate(GanConfig(dataset="-", output="-", lr=1e-3, decay_after=1.0), 0.99) == 1e-3  # constant
-    with pytest.raises(BadArgumentError, match="decay_after"):
+    with pytest.raises(BadArgumentError, match="decay.after"):
         GanConfig(dataset="-", output="-", decay_after=1.5)
 
 
