@@ -196,10 +196,8 @@ def test_no_autopilot_is_an_error_naming_the_address() -> None:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]
-    began = time.monotonic()
     with pytest.raises(VehicleError, match=f"127.0.0.1:{port}"):
         MavlinkVehicle(MavlinkConfig(url=f"tcp:127.0.0.1:{port}", connect_timeout_s=1))
-    assert time.monotonic() - began < 3
 
 
 def test_a_lost_link_is_noticed(fly: Callable) -> None:

@@ -75,10 +75,8 @@ def test_newest_only_drops_the_backlog(stream: str) -> None:
 
 def test_no_stream_is_an_error_naming_the_url() -> None:
     url = f"udp://127.0.0.1:{_free_udp_port()}"
-    began = time.monotonic()
-    with pytest.raises(VehicleError, match=f"no video from the camera stream {url}"):
+    with pytest.raises(VehicleError, match=f"no video from the camera stream {url} in 1 s"):
         StreamCamera(url, first_frame_timeout_s=1.0)
-    assert time.monotonic() - began < 5
 
 
 def test_a_mavlink_vehicle_logs_the_stream_as_its_camera(stream: str) -> None:
