@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from eval.report import html_page, html_table, pyplot
+from eval.report import Column, LineChart, Report, Series, Table, spread_text
 from mghdata.coverage.env import CoverageEnv
 from mghdata.coverage.log import CoveragePilot, baseline_pilot
 from mghdata.errors import BadInputError
@@ -139,71 +139,90 @@ def _aggregate(groups: dict[str, dict], outage_db: float, env: CoverageEnv) -> d
             "test_trace_seed": TEST_TRACE_SEED, "environment": asdict(env.cfg)}
 
 
-def _save(plt: object, fig: object, out: Path, name: str) -> str:
-    fig.tight_layout()
-    fig.savefig(out / name, dpi=110)
-    plt.close(fig)
-    return name
+PAPER_MEDIAN_DB = {"greedy": -3.00, "a3c": 2.15, "a2c": 4.40, "adqn": 6.63}
+"""Median test SINR in the dissertation (ch. 6): its greedy is a different algorithm from ours (see ``conclusion``)."""
+
+COLUMNS = [
+    Column("algorithm", "algorithm", kind="text"),
+    Column("seeds", "seeds", kind="count", tip="runs (learners) or repetitions (baselines) aggregated"),
+    Column("median_sinr_db", "median SINR", "dB", spread="median_sinr_db_std", tip="median over every user and step"),
+    Column("paper_median_db", "dissertation's median", "dB", missing="the dissertation has no such algorithm"),
+    Column("mean_sinr_db", "mean SINR", "dB", spread="mean_sinr_db_std"),
+    Column("outage_share", "users in outage", kind="percent", digits=1, spread="outage_share_std"),
+    Column("median_gain_over_greedy_db", "median vs greedy", "dB", missing="no greedy baseline in this evaluation"),
+    Column("train_time_s", "training time", "min", kind="minutes", digits=1, spread="train_time_s_std",
+           missing="a baseline: nothing to train"),
+    Column("model_parameters", "parameters", kind="count", missing="a baseline: no model"),
+]
 
 
-def _plots(metrics: dict, out: Path) -> list[str]:
-    plt = pyplot()
-    grid = np.array(metrics["sinr_grid_db"])
-    files = []
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+def conclusion(metrics: dict) -> str:
+    """The best learner against the greedy baseline and the dissertation, and why our greedy is far above its."""
+    rows = {r["algorithm"]: r for r in metrics["table"]}
+    learners = [r for r in metrics["table"] if "train_time_s" in r]
+    said = []
+    if learners:
+        best = max(learners, key=lambda r: r["median_sinr_db"])
+        said.append(f"Best learner: {best['algorithm'].upper()} at "
+                    f"{spread_text(best['median_sinr_db'], best['median_sinr_db_std'], best['seeds'])} dB median SINR")
+        for name in ("greedy", "static"):
+            if name in rows:
+                gap = best["median_sinr_db"] - rows[name]["median_sinr_db"]
+                said.append(f"{abs(gap):.2f} dB {'above' if gap >= 0 else 'below'} {name} "
+                            f"({rows[name]['median_sinr_db']:.2f} dB)")
+    if "greedy" in rows:
+        gap = rows["greedy"]["median_sinr_db"] - PAPER_MEDIAN_DB["greedy"]
+        said.append(f"our greedy sits {gap:.0f} dB above the dissertation's −3.00 dB because it is a different "
+                    "algorithm: it tries all joint moves against the users' true next positions (an oracle), "
+                    "where the dissertation's moves each UAV by a local heuristic")
+    if not said:
+        return "No algorithm was evaluated."
+    text = "; ".join(said)
+    return text[0].upper() + text[1:] + "."
+
+
+def _charts(metrics: dict) -> list[LineChart]:
+    grid = metrics["sinr_grid_db"]
+    cdf = LineChart("SINR of all users over the test episode", "user SINR (dB)", "share of users at or below",
+                    y_percent=True, y_range=(0.0, 1.0), references=[(0.5, "median")],
+                    sentence="CDF of the final checkpoints, ±1 std over seeds; further right is better.")
     for row in metrics["table"]:
         s = metrics["series"][row["algorithm"]]
-        mean, std = np.array(s["cdf_mean"]), np.array(s["cdf_std"])
-        line, = ax.plot(grid, mean, label=f"{row['algorithm']} (median {row['median_sinr_db']:.2f} dB)")
-        ax.fill_between(grid, mean - std, mean + std, color=line.get_color(), alpha=0.15)
-        ax.axvline(row["median_sinr_db"], color=line.get_color(), ls=":", lw=1)
-    ax.axhline(0.5, color="grey", lw=0.5)
-    ax.set(xlabel="user SINR (dB)", ylabel="CDF", title="SINR of all users over the test episode (±1 std over seeds)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    files.append(_save(plt, fig, out, "sinr_cdf.png"))
+        cdf.series.append(Series(f"{row['algorithm']} (median {row['median_sinr_db']:.2f} dB)", grid, s["cdf_mean"],
+                                 s["cdf_std"], dashed="train_time_s" not in row))
+    charts = [cdf]
     learned = [r["algorithm"] for r in metrics["table"] if "test_mean_sinr" in metrics["series"][r["algorithm"]]]
     if learned:
-        fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+        test = LineChart("Mean user SINR during testing", "test step (checkpoints in training order)",
+                         "mean SINR (dB)", integer_x=True, sentence="Every checkpoint flew the same test trace.")
+        train = LineChart("Training", "training episode", "moving-average return (eq. 5.2)", integer_x=True,
+                          sentence="±1 std over seeds.")
         for name in learned:
             s = metrics["series"][name]
-            for ax, key, std_key in ((axes[0], "test_mean_sinr", "test_mean_sinr_std"),
-                                     (axes[1], "training_mean", "training_std")):
-                mean, std = np.array(s[key]), np.array(s[std_key])
-                line, = ax.plot(mean, label=name, lw=1)
-                ax.fill_between(np.arange(len(mean)), mean - std, mean + std, color=line.get_color(), alpha=0.15)
-        axes[0].set(xlabel="test step (checkpoints in training order, one episode each)", ylabel="mean SINR (dB)",
-                    title="Mean user SINR during testing")
-        axes[1].set(xlabel="training episode", ylabel="moving-average return (eq. 5.2)", title="Training")
-        for ax in axes:
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=8)
-        files.append(_save(plt, fig, out, "sinr_over_time.png"))
-        fig, ax = plt.subplots(figsize=(5, 3.5))
-        rows = [r for r in metrics["table"] if r["algorithm"] in learned]
-        ax.bar([r["algorithm"] for r in rows], [r["train_time_s"] / 60 for r in rows],
-               yerr=[r["train_time_s_std"] / 60 for r in rows], capsize=4)
-        ax.set(ylabel="minutes", title="Training time")
-        files.append(_save(plt, fig, out, "training_time.png"))
-    return files
+            test.series.append(Series(name, list(range(len(s["test_mean_sinr"]))), s["test_mean_sinr"],
+                                      s["test_mean_sinr_std"]))
+            train.series.append(Series(name, list(range(1, len(s["training_mean"]) + 1)), s["training_mean"],
+                                       s["training_std"]))
+        charts += [test, train]
+    return charts
 
 
 def write_report(metrics: dict, out: Path) -> Path:
-    images = _plots(metrics, out)
-    keys = ["algorithm", "seeds", "median_sinr_db", "median_sinr_db_std", "mean_sinr_db", "outage_share",
-            "median_gain_over_greedy_db", "train_time_s", "model_parameters", "training_parameters"]
-    intro = ("<p>Every checkpoint of every run flew the same test user trace (seed "
-             f"{metrics['test_trace_seed']}); the table and the CDF use each run's final checkpoint. Outage: "
-             f"SINR ≤ {metrics['outage_sinr_db']:g} dB. The dissertation reports medians of −3.00 (greedy), "
-             "2.15 (A3C), 4.40 (A2C) and 6.63 dB (ADQN), and outages of 80 % (greedy) vs 18 % (ADQN).</p>")
-    page = html_page("UAV coverage: test SINR", intro + html_table(metrics["table"], keys), images, metrics)
-    (out / "report.html").write_text(page)
-    return out / "report.html"
+    rows = [{**r, "paper_median_db": PAPER_MEDIAN_DB.get(r["algorithm"])} for r in metrics["table"]]
+    page = Report("UAV coverage: test SINR", conclusion(metrics))
+    page.text(f"Every checkpoint of every run flew the same test user trace (seed {metrics['test_trace_seed']}); "
+              f"the table and the CDF use each run's final checkpoint. Outage: SINR ≤ {metrics['outage_sinr_db']:g} "
+              "dB. Baselines: <i>greedy</i> (the best of all joint moves for the next step), <i>greedy-formation</i> "
+              "(one direction for every UAV), <i>static</i> (UAVs stay at their start cells).")
+    page.heading("Figures").table(Table(rows, COLUMNS, sentence="Learners are mean ± std over runs; baselines over "
+                                                                "repetitions."))
+    page.heading("Charts").charts(*_charts(metrics))
+    return page.write(out)
 
 
 def eval_coverage(runs: list[Path], output: Path, greedy: bool = True, greedy_runs: int = 10,
                   overwrite: bool = False) -> dict:
-    """Evaluate, then write ``report.html``, ``metrics.json`` and the PNGs into ``output``."""
+    """Evaluate, then write ``report.html`` and ``metrics.json`` into ``output``."""
     check_output(output, overwrite, inputs=runs)  # before the evaluation, not after it
     metrics = evaluate([Path(r) for r in runs], greedy=greedy, greedy_runs=greedy_runs)
     with staged_output(output, overwrite, inputs=runs) as out:

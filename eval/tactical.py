@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from eval.report import html_page, html_table, pyplot
+from eval.report import Column, LineChart, Report, Series, Table
 from mghdata.errors import BadInputError
 from mghdata.outputs import check_output, staged_output
 from mghdata.tactical.vec_env import TacticalVecEnv, first_episodes
@@ -106,80 +106,93 @@ def evaluate(runs: list[Path], episodes: int = 100, seed: int = HELD_OUT_SEED, s
             "marks": marks, "baselines": baselines, "runs": table, "curves": curves}
 
 
-def _plots(metrics: dict, out: Path) -> list[str]:
-    plt = pyplot()
-    files = []
+PAPER = {("a2g-3v2", "bc"): "400 / 600", ("a2g-3v2", "rl"): "513 / 600 at 140K",
+         ("a2g-3v2", "bc+rl"): "590 / 600 at 400K", ("a2a-3v3", "rl"): "913 / 1000 at 700K",
+         ("a2a-3v3", "bc+rl"): "913 / 1000 at 700K"}
+"""The paper's enemy hit (§5.3, Figures 5–8) by scenario and recipe."""
+
+OUTCOMES = [Column(f"{k}_rate", k, kind="percent", digits=0) for k in ("win", "draw", "loss", "timeout")]
+EVALUATED = [
+    Column("enemy_hit", "enemy hit", spread="enemy_hit_std", digits=0,
+           tip="+200 per enemy destroyed, linear in damage"),
+    Column("own_hit", "own hit", spread="own_hit_std", digits=0, tip="−500 per own aircraft destroyed"),
+    *OUTCOMES,
+    Column("length", "length", "steps", digits=0),
+]
+
+
+def recipe(info: dict) -> str:
+    """``bc``, ``rl`` (PPO from scratch) or ``bc+rl`` (PPO from a BC run): the paper's three curves."""
+    return "bc" if info["stage"] == "bc" else "bc+rl" if info.get("init") else "rl"
+
+
+def conclusion(metrics: dict) -> str:
+    """Per scenario: the best run against the rule-based F-16s it imitates, its timeouts, and the paper."""
+    said = []
     for scenario in sorted({r["scenario"] for r in metrics["runs"]}):
-        fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
-        for ax, key, label in ((axes[0], "enemy_hit", "enemy hit"), (axes[1], "own_hit", "own hit")):
+        runs = [r for r in metrics["runs"] if r["scenario"] == scenario]
+        best = max(runs, key=lambda r: r["enemy_hit"])
+        rules = metrics["baselines"][scenario]["rules"]["enemy_hit"]
+        gap = best["enemy_hit"] - rules
+        text = (f"on {scenario} the best run, {best['run']} ({recipe(best)}), hits {best['enemy_hit']:.0f} ± "
+                f"{best['enemy_hit_std']:.0f} per engagement, {abs(gap):.0f} {'above' if gap >= 0 else 'below'} the "
+                f"rule-based F-16s ({rules:.0f}), with {100 * best['timeout_rate']:.0f} % timeouts")
+        paper = PAPER.get((scenario, recipe(best)))
+        said.append(text + (f"; the paper's {recipe(best).upper()}: {paper}" if paper else ""))
+    text = "; ".join(said) or "no run evaluated"
+    return text[0].upper() + text[1:] + "."
+
+
+def _charts(metrics: dict) -> list[LineChart]:
+    charts = []
+    for scenario in sorted({r["scenario"] for r in metrics["runs"]}):
+        for key, label in (("enemy_hit", "enemy hit"), ("own_hit", "own hit")):
+            base = metrics["baselines"][scenario]
+            chart = LineChart(f"{scenario}: {label} per episode", "agent-steps", f"{label} (smoothed)",
+                              integer_x=True, references=[(base[n][key], f"{n} F-16s") for n in BASELINES],
+                              sentence=f"Training curves, moving average over {metrics['smoothing']} episodes.")
             for r in (r for r in metrics["runs"] if r["scenario"] == scenario):
                 curve = metrics["curves"].get(r["run"])
                 if curve:
-                    ax.plot(np.array(curve["steps"]) / 1000, curve[key], lw=1.2, label=f"{r['run']} ({r['stage']})")
-                else:
-                    ax.axhline(r[key], ls="--", lw=1.2, label=f"{r['run']} ({r['stage']}, evaluated)")
-            for name, style in (("rules", ":"), ("random", "-.")):
-                ax.axhline(metrics["baselines"][scenario][name][key], color="grey", ls=style, lw=1,
-                           label=f"{name} F-16s")
-            ax.set(xlabel="agent-steps (thousands)", ylabel=f"{label} per episode (smoothed)",
-                   title=f"{scenario}: {label}")
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=7)
-        fig.tight_layout()
-        name = f"curves_{scenario}.png"
-        fig.savefig(out / name, dpi=110)
-        plt.close(fig)
-        files.append(name)
-    fig, ax = plt.subplots(figsize=(max(5, 1.4 * len(metrics["runs"]) + 3), 3.8))
-    labels, values, errs = [], [], []
-    for scenario, base in metrics["baselines"].items():
-        for name in BASELINES:
-            labels.append(f"{name}\n{scenario}")
-            values.append(base[name]["enemy_hit"])
-            errs.append(base[name]["enemy_hit_std"])
-    for r in metrics["runs"]:
-        labels.append(f"{r['run']}\n{r['scenario']}")
-        values.append(r["enemy_hit"])
-        errs.append(r["enemy_hit_std"])
-    n_base = len(values) - len(metrics["runs"])
-    colours = ["grey"] * n_base + ["tab:blue"] * len(metrics["runs"])
-    ax.bar(range(len(values)), values, yerr=errs, capsize=3, color=colours)
-    ax.set_xticks(range(len(values)), labels, fontsize=7)
-    ax.set(ylabel="enemy hit per episode (± std)",
-           title=f"Evaluation: {metrics['episodes']} held-out engagements each (grey: baselines)")
-    ax.grid(alpha=0.3, axis="y")
-    fig.tight_layout()
-    fig.savefig(out / "evaluation.png", dpi=110)
-    plt.close(fig)
-    return [*files, "evaluation.png"]
+                    chart.series.append(Series(f"{r['run']} ({recipe(r)})", curve["steps"], curve[key]))
+                else:  # a BC run has no curve: its evaluated level
+                    chart.references.append((r[key], f"{r['run']} ({recipe(r)}, evaluated)"))
+            charts.append(chart)
+    return charts
 
 
 def write_report(metrics: dict, out: Path) -> Path:
-    images = _plots(metrics, out)
-    base_rows = [{"scenario": s, "pilot": name, **v} for s, b in metrics["baselines"].items() for name, v in b.items()]
-    keys = ["episodes", "enemy_hit", "enemy_hit_std", "own_hit", "own_hit_std", "win_rate", "draw_rate", "loss_rate",
-            "timeout_rate", "length"]
-    marks = [f"enemy_hit@{m // 1000}K" for m in metrics["marks"]]
     how = "deterministically" if metrics["deterministic"] else "sampling its actions"
-    intro = (f"<p>Each run flew {metrics['episodes']} engagements of its scenario from constant starts on held-out "
-             f"seeds (from {metrics['seed']}), {how}"
-             "; the rule-based and random F-16s flew the same seeds. Enemy hit: +200 per enemy destroyed, linear in "
-             "damage; own hit: −500 per own destruction (paper §5.3; max 600 with one agent and three enemies, 1000 "
-             "with two). The paper: RL-only 513/600 on 3-2 air-to-ground after 140K steps; BC 400, BC+RL 590/600 "
-             "after 400K; 3-3 air-to-air 913/1000 after 700K.</p>")
-    body = (intro + "<h2>Evaluation</h2>" + html_table(metrics["runs"], ["run", "stage", "algo", "scenario", "init",
-                                                                          "steps", *keys, "enemy_hit_vs_rules"])
-            + "<h2>Baselines</h2>" + html_table(base_rows, ["scenario", "pilot", *keys])
-            + "<h2>Training: smoothed enemy hit at equal agent-steps</h2>"
-            + html_table(metrics["runs"], ["run", "stage", "init", *marks]))
-    (out / "report.html").write_text(html_page("Tactical CGF: BC and PPO vs the rule-based F-16s", body, images,
-                                               metrics))
-    return out / "report.html"
+    page = Report("Tactical CGF: BC and PPO vs the rule-based F-16s", conclusion(metrics))
+    page.text(f"Each run flew {metrics['episodes']:,} engagements of its scenario from constant starts on held-out "
+              f"seeds (from {metrics['seed']:,}), {how}; the rule-based and random F-16s flew the same seeds. Enemy "
+              "hit: +200 per enemy destroyed, linear in damage; own hit: −500 per own destruction (paper §5.3; at "
+              "most 600 with three enemies on 3-2 air-to-ground, 1000 with five on 3-3 air-to-air).")
+    runs = [{**r, "recipe": recipe(r), "paper": PAPER.get((r["scenario"], recipe(r)))}
+            for r in metrics["runs"]]
+    page.heading("Evaluation").table(Table(runs, [
+        Column("run", "run", kind="text"),
+        Column("recipe", "recipe", kind="text", tip="bc: behaviour cloning; rl: PPO from scratch; bc+rl: PPO from BC"),
+        Column("scenario", "scenario", kind="text"), Column("steps", "agent-steps", kind="count"), *EVALUATED,
+        Column("enemy_hit_vs_rules", "vs rules", digits=0, tip="enemy hit minus the rule-based F-16s'"),
+        Column("paper", "paper's enemy hit", kind="text", missing="the paper has no such curve")],
+        sentence="± is the spread over engagements.", seeds_key="episodes"))
+    base_rows = [{"scenario": s, "pilot": f"{name} F-16s", **v} for s, b in metrics["baselines"].items()
+                 for name, v in b.items()]
+    page.heading("Baselines").table(Table(base_rows, [Column("scenario", "scenario", kind="text"),
+                                                      Column("pilot", "pilot", kind="text"), *EVALUATED],
+                                          seeds_key="episodes"))
+    page.heading("Training").charts(*_charts(metrics))
+    marks = [Column(f"enemy_hit@{m // 1000}K", f"at {m:,}", digits=0, missing="the run stopped before")
+             for m in metrics["marks"]]
+    page.table(Table(runs, [Column("run", "run", kind="text"), Column("recipe", "recipe", kind="text"), *marks],
+                     sentence="Smoothed enemy hit at equal agent-steps (the paper's BC-only vs RL-only vs BC+RL)."))
+    return page.write(out)
 
 
 def eval_tactical(runs: list[Path], output: Path, episodes: int = 100, seed: int = HELD_OUT_SEED,
                   smoothing: int = 20, deterministic: bool = False, overwrite: bool = False) -> dict:
-    """Evaluate, then write ``report.html``, ``metrics.json`` and the PNGs into ``output``."""
+    """Evaluate, then write ``report.html`` and ``metrics.json`` into ``output``."""
     check_output(output, overwrite, inputs=runs)  # before the evaluation, not after it
     metrics = evaluate(runs, episodes, seed, smoothing, deterministic)
     with staged_output(output, overwrite, inputs=runs) as out:

@@ -20,7 +20,7 @@ import numpy as np
 import yaml
 
 from eval.homography import HomographyConfig, HomographyScorer, summarise
-from eval.report import write_report
+from eval.world_model_report import write_report
 from mghdata.errors import BadInputError
 from mghdata.lerobot.transitions import Transitions, load_transitions
 from mghdata.outputs import check_output, staged_output
@@ -129,7 +129,7 @@ def _check_frames(model: WorldModel, data: Transitions, model_path: str | Path, 
 
 def eval_homography(world_models: list[str | Path], dataset: str | Path, out: str | Path, pairs: int = 500,
                     horizon: int = 5, cfg: HomographyConfig | None = None, overwrite: bool = False) -> dict:
-    """Evaluate one or more world models on one dataset; writes report.html, metrics.json, PNGs."""
+    """Evaluate one or more world models on one dataset; writes report.html (and frames.png) and metrics.json."""
     out = check_output(out, overwrite, inputs=[*world_models, dataset])  # before the evaluation, not after it
     data = load_transitions(dataset)
     scorer = HomographyScorer(cfg or HomographyConfig())

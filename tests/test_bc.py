@@ -121,7 +121,8 @@ def test_cgf_commands_end_to_end(bc_run: Path, tmp_path: Path, cgf_dataset: Path
     assert report.exit_code == 0, report.output
     metrics = json.loads((tmp_path / "report" / "metrics.json").read_text())
     assert [r["stage"] for r in metrics["runs"]] == ["ppo", "bc"]
-    assert (tmp_path / "report" / "curves_a2g-3v2.png").exists() and (tmp_path / "report" / "report.html").exists()
+    page = (tmp_path / "report" / "report.html").read_text()
+    assert "a2g-3v2: enemy hit per episode" in page and "rule-based F-16s" in page.split("conclusion")[1][:600]
     flight = tmp_path / "ppo.mcap"
     rec = runner.invoke(app, ["record", "--source", "tactical", "--scenario", "a2g-3v2", "--pilot",
                               f"policy:{bc_run}", "--episodes", "2", "--image-every", "0", "-o", str(flight)])

@@ -255,7 +255,8 @@ def test_coverage_train_eval_record_end_to_end(tmp_path):
     greedy = metrics["table"][2]
     static = metrics["table"][4]
     assert greedy["mean_sinr_db"] > static["mean_sinr_db"]  # the baseline does something
-    assert (tmp_path / "report" / "report.html").exists() and (tmp_path / "report" / "sinr_cdf.png").exists()
+    page = (tmp_path / "report" / "report.html").read_text()
+    assert "SINR of all users over the test episode" in page and "Best learner: " in page
     assert len(metrics["series"]["a2c"]["test_mean_sinr"]) == 8 * 40  # each of the 8 checkpoints flew the trace
     done = _cli("record", "--source", "coverage", "--pilot", f"policy:{tmp_path / 'adqn'}", "--episodes", "2",
                 "-o", str(tmp_path / "cov.mcap"), cwd=tmp_path)

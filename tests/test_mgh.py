@@ -236,7 +236,8 @@ def test_study_runs_every_variant_reports_figures_and_resumes(quad_dataset: Path
         assert 0 <= g["kept_policy_test_success"] <= 1 and len(g["mean"]) == len(g["real_samples"])
     tests = sorted((tmp_path / "study" / "runs").glob("*/test/metrics.json"))
     assert len(tests) == 8 and all(json.loads(t.read_text())["episodes"] == 3 for t in tests)
-    assert (tmp_path / "study" / "report.html").exists() and (tmp_path / "study" / "rq2.png").exists()
+    page = (tmp_path / "study" / "report.html").read_text()
+    assert "RQ2 (Figure 4)" in page and page.count('data-toggle="chart1-') == 5  # four variants, the threshold
     stamps = [t.stat().st_mtime_ns for t in tests]
     assert study(quad_dataset, tmp_path / "study", **kw) == metrics  # finished runs are reused, not redone
     assert [t.stat().st_mtime_ns for t in tests] == stamps

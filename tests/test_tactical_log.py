@@ -234,7 +234,34 @@ def _check_html(path: Path, frames: int) -> str:
     assert not re.search(r"https?://|<link|<script src|@import|url\(", page)   # self-contained: no network
     steps = json.loads(re.search(r"const STEPS = (\[.*?\]);", page).group(1))
     assert len(steps) == frames == page.count('"iVBORw0KGgo')    # one inline PNG per frame
+    legend = page[page.index('<div id="legend">'):page.index('<div id="side">')]
+    for key in ("blue side", "red side", "aircraft", "ground unit", "agent", "missile", "radar on", "hit", "kill",
+                "destroyed", "jammer on", "launch"):
+        assert key in legend, key
+    assert legend.count("<svg") >= 10   # the symbols are drawn on the page, not on the map
     return page
+
+
+_REPLAYED = (TOPIC_TACTICAL_ENTITIES, TOPIC_TACTICAL_EVENTS)
+"""What a replay draws from a log."""
+
+
+def _page_json(page: str, name: str) -> object:
+    return json.loads(re.search(rf"const {name} = (.*);\n", page).group(1))
+
+
+def _run_player(page: str, tmp_path: Path) -> list[str] | None:
+    """The player itself runs: show(), play, step, the readout and the slider's marks, against a tiny DOM stand-in
+    (None without node)."""
+    node = shutil.which("node")
+    if not node:
+        return None
+    script = page[page.index("<script>") + 8:page.index("</script>")]
+    harness = tmp_path / "player.js"
+    harness.write_text(_DOM_STUB + script + _DOM_CHECK)
+    proc = subprocess.run([node, str(harness)], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout.split()
 
 
 def test_sim_tactical_renders_a_self_contained_html_replay(capsys: pytest.CaptureFixture, tactical_log: Path,
@@ -244,31 +271,102 @@ def test_sim_tactical_renders_a_self_contained_html_replay(capsys: pytest.Captur
                        "--render", str(html))
     assert code == 0 and "outcome: timeout" in out and "steps: 15" in out
     page = _check_html(html, 16)
-    node = shutil.which("node")
-    if node:   # the player itself runs: show(), play, step, against a tiny DOM stand-in
-        script = page[page.index("<script>") + 8:page.index("</script>")]
-        harness = tmp_path / "player.js"
-        harness.write_text(_DOM_STUB + script + _DOM_CHECK)
-        proc = subprocess.run([node, str(harness)], capture_output=True, text=True, timeout=60)
-        assert proc.returncode == 0 and proc.stdout.split() == ["ok", "15", "step", "2", "/", "15"], proc.stderr
+    played = _run_player(page, tmp_path)
+    if played is not None:
+        assert played[:11] == ["ok", "15", "t", "=", "2", "s", "\u00b7", "step", "2", "/", "15"], played
+        assert played[12] == str(len(_page_json(page, "READOUT")["units"]))   # one readout row per entity
 
     code, _, err = run(capsys, "sim", "tactical", "--scenario", "a2g-3v2", "--max-steps", "3", "--render", str(html))
     assert_one_line_error(code, err, "replay.html", "--overwrite")
 
-    logged = list(iter_tactical_episodes(FlightLogReader(tactical_log), topics=()))[1]
+    logged = list(iter_tactical_episodes(FlightLogReader(tactical_log), _REPLAYED))[1]
     from_log = tmp_path / "from-log.html"
     code, out, _ = run(capsys, "sim", "tactical", "--from-log", str(tactical_log), "--episode", "1", "--size", "256",
                        "--render", str(from_log))
     assert code == 0 and f"outcome: {logged.outcome}" in out
-    _check_html(from_log, logged.end["steps"] + 1)
+    page = _check_html(from_log, logged.end["steps"] + 1)
+
+    # The readout: every entity at every frame, its altitude (m) and speed as logged, weapons by slot.
+    readout = _page_json(page, "READOUT")
+    names = [e["name"] for e in logged.frames[0]["entities"]]
+    assert [u["name"] for u in readout["units"]] == names and len(readout["state"]) == len(logged.frames)
+    for frame, state in zip(logged.frames, readout["state"]):
+        for entity, row in zip(frame["entities"], state):
+            assert row[0] == round(entity["position"][2]) and row[1] == round(entity["speed"])
+            assert row[3:5] == [entity["damage"], int(entity["alive"])] and row[7:9] == entity["rounds"]
+    assert any(row[0] > 1000 for row in readout["state"][0])   # aircraft fly: altitude is there
+    fired = {(e["shooter"], e["weapon"]) for e in logged.events if e["type"] == "launch"}
+    weapons = {(u["name"], w) for u in readout["units"] for w in u["weapons"] if w}
+    assert fired and fired <= weapons   # each weapon launched is named in its shooter's row
+
+    # The events: every one listed with its kind, and marked under the slider, once per kind and step.
+    events = _page_json(page, "EVENTS")
+    assert [(e[0], e[1]) for e in events] == [(e["step"], e["type"]) for e in logged.events]
+    marked = {(e["type"], e["step"]) for e in logged.events if e["type"] in ("launch", "hit", "miss", "kill")}
+    assert marked and {kind for kind, _ in marked} >= {"launch"}
+    played = _run_player(page, tmp_path)
+    if played is not None:
+        assert played[11] == str(len(marked)) and played[-1] in {f"{k}@{s}" for k, s in marked}, played
+
+
+def test_replay_keeps_one_view_and_no_event_lines_on_the_map(tactical_log: Path,
+                                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    from mghdata.tactical import render
+
+    ep = list(iter_tactical_episodes(FlightLogReader(tactical_log), _REPLAYED))[1]
+    views: list = []
+    panels: list = []
+    original = render.FrameRenderer.render
+
+    def recording_render(self, frame, events=()):
+        picture = original(self, frame, events)
+        views.append(self.view)
+        panels.append(self.event_panel)
+        return picture
+
+    monkeypatch.setattr(render.FrameRenderer, "render", recording_render)
+    render.replay_html(ep.frames, ep.events, "t", {}, size=256)
+    assert len(views) == len(ep.frames) and set(views) == {render.map_view(ep.frames, 256)}   # fixed: sites stay put
+    assert panels == [False] * len(ep.frames)
+    views.clear()
+    render.replay_html(ep.frames, ep.events, "t", {}, size=256, follow=True)
+    assert len(set(views)) > 1   # the view that follows the fight is still there
+
+    # The event lines are an option of the picture: on for the log's pictures, off for the page's.
+    frame = ep.frames[1]
+    launch = [{"type": "launch", "step": frame["step"], "shooter": "F-16_01", "target": "MiG-29_1",
+               "weapon": "AIM-120", "range_m": 30_000.0}]
+    view = render.map_view(ep.frames, 256)
+
+    def picture(panel: bool, events: list) -> np.ndarray:
+        return original(render.FrameRenderer(256, view=view, event_panel=panel), frame, events)
+
+    assert np.array_equal(picture(False, launch), picture(False, []))
+    assert not np.array_equal(picture(True, launch), picture(True, []))
+
+
+def test_labels_are_placed_where_they_overprint_nothing() -> None:
+    from mghdata.tactical.render import place_labels
+
+    anchors = [(100, 100)] * 4 + [(104, 98), (2, 2), (255, 128)]   # a tight formation and two at the edges
+    sizes = [(50, 10)] * len(anchors)
+    furniture = [(90, 70, 130, 90)]
+    boxes = place_labels(anchors, sizes, 256, furniture)
+    assert all(b is not None for b in boxes)
+    for k, a in enumerate(boxes):
+        assert 0 <= a[0] and a[2] <= 256 and 0 <= a[1] and a[3] <= 256 and (a[2] - a[0], a[3] - a[1]) == (50, 10)
+        assert all(max(0, min(a[2], b[2]) - max(a[0], b[0])) * max(0, min(a[3], b[3]) - max(a[1], b[1])) == 0
+                   for b in [*boxes[:k], *furniture])
+    crowded = place_labels([(10, 10)] * 40, [(50, 10)] * 40, 64, required=[False] * 40)
+    assert None in crowded and all(b is None or b[2] <= 64 for b in crowded)   # no room: left out, not overprinted
 
 
 _DOM_STUB = """
 const els = {};
 function el(id) {
-  return els[id] || (els[id] = {children: [], dataset: {}, appendChild(c) { this.children.push(c); }});
+  return els[id] || (els[id] = {children: [], dataset: {}, style: {}, appendChild(c) { this.children.push(c); }});
 }
-global.document = {getElementById: el, createElement: () => ({dataset: {}}), addEventListener: () => {}};
+global.document = {getElementById: el, createElement: () => ({dataset: {}, style: {}}), addEventListener: () => {}};
 const ticks = [];
 global.setInterval = (f) => { ticks.push(f); return ticks.length; };
 global.clearInterval = () => {};
@@ -276,7 +374,16 @@ global.clearInterval = () => {};
 _DOM_CHECK = """
 if (!el("frame").src.startsWith("data:image/png;base64,")) throw new Error("no frame shown");
 el("play").onclick(); ticks[0](); ticks[0]();
-console.log("ok", el("slider").max, el("label").textContent);
+const rows = (el("readout-body").innerHTML.match(/<tr/g) || []).length;
+const marked = el("marks").children;
+if (marked.length) {   // a mark jumps to its step
+  const last = marked[marked.length - 1];
+  last.onclick();
+  if (STEPS[i] !== Number(last.dataset.step)) throw new Error("mark did not jump");
+  if (!last.style.left.endsWith("px")) throw new Error("mark not placed");
+}
+console.log("ok", el("slider").max, el("label").textContent, marked.length, rows,
+            marked.length ? marked[marked.length - 1].className + "@" + marked[marked.length - 1].dataset.step : "-");
 """
 
 

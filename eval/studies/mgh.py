@@ -27,7 +27,7 @@ import numpy as np
 
 from dataset_tools.split import split
 from dataset_tools.subsample import subsample
-from eval.report import html_page, html_table, pyplot
+from eval.report import Column, LineChart, Report, Series, Table
 from eval.world_model import score_run
 from mghdata.errors import BadArgumentError
 from train.gan import GanConfig
@@ -153,37 +153,81 @@ def summarise(runs_dir: Path, rq1: bool, rq2: bool, sizes: tuple[int, ...]) -> d
     return metrics
 
 
+PAPER_CONVERGENCE = {"mgh": "≈ 2,000", "ddpg-her": "≈ 6,800", "ddpg-gan": "not within 10K", "ddpg": "never",
+                     "MGH 10K": "≈ 2,000", "MGH 8K": "≈ 4,000", "MGH 5K": "never", "MGH 2K": "never"}
+"""Real samples to convergence in the paper (§5.3, Figures 3 and 4)."""
+
+COLUMNS = [
+    Column("final_success", "final success", kind="percent", digits=0, spread="final_success_std",
+           tip="the last evaluation's success rate on the held-out seeds"),
+    Column("kept_policy_test_success", "kept policy on test seeds", kind="percent", digits=0,
+           spread="kept_policy_test_success_std", tip="each run's best evaluation, flown on separate test seeds"),
+    Column("converged_runs", "seeds converged", kind="text",
+           tip="converged: the first evaluation at ≥ 90 % after which none falls below 80 %"),
+    Column("samples_to_convergence", "real samples to convergence", kind="count",
+           missing="not every seed converged: a mean would hide the ones that did not (see per seed)"),
+    Column("per_seed", "per seed", kind="text", tip="real samples to convergence of each seed; — never converged"),
+    Column("paper", "paper", kind="text", tip="real samples to convergence in the paper (§5.3)"),
+    Column("wall_time_s", "wall time per run", "min", kind="minutes", digits=1),
+]
+
+
+def _row(group: dict) -> dict:
+    each = group["samples_to_convergence_each"]
+    return {**group, "per_seed": " · ".join("—" if c is None else f"{c:,.0f}" for c in each),
+            "paper": PAPER_CONVERGENCE.get(group["label"])}
+
+
+def conclusion(metrics: dict) -> str:
+    """What the study shows, from its figures: convergence of MGH against DDPG-HER, and whether the start
+    (the pre-trained clone, before any real flight) leaves anything to learn."""
+    said = []
+    groups = metrics.get("rq2") or metrics.get("rq1") or []
+    by = {g["label"]: g for g in metrics.get("rq2", [])}
+    if "mgh" in by and "ddpg-her" in by:
+        mgh, her = by["mgh"], by["ddpg-her"]
+        if mgh["samples_to_convergence"] is not None and her["samples_to_convergence"] is not None:
+            m, h = mgh["samples_to_convergence"], her["samples_to_convergence"]
+            faster = f"{100 * (1 - m / h):.0f} % fewer" if h and m < h else "no fewer"
+            said.append(f"MGH converges after {m:,.0f} real samples, DDPG-HER after {h:,.0f} ({faster}; the paper: "
+                        "≈ 2K vs ≈ 6.8K, 70.59 % fewer)")
+        else:
+            said.append(f"MGH converged in {mgh['converged_runs']} seeds and DDPG-HER in {her['converged_runs']}, "
+                        "so the paper's 70.59 % saving (≈ 2K vs ≈ 6.8K real samples) is not measured here")
+    starts = [g["mean"][0] for g in groups if g["mean"]]
+    if starts and min(starts) >= 0.9:
+        lowest = "100 %" if min(starts) == 1 else f"{100 * min(starts):.0f} % or more"
+        said.append(f"every run succeeds in {lowest} of held-out episodes before its first real flight (the "
+                    "policy pre-trained on the expert data already flies the task), so the curves cannot "
+                    "separate the methods")
+    for g in metrics.get("rq1", []):
+        if g["converged_runs"].startswith("0/"):
+            said.append(f"{g['label']} converged in no seed (final {100 * g['final_success']:.0f} %)")
+    if not said:
+        said.append("see the curves")
+    text = "; ".join(said)
+    return text[0].upper() + text[1:] + "."
+
+
+def _curves(groups: list[dict], title: str) -> LineChart:
+    chart = LineChart(title, "real samples flown", "success on held-out seeds", integer_x=True, y_percent=True,
+                      y_range=(0.0, 1.0), references=[(0.9, "convergence threshold")],
+                      sentence="Mean ± std over seeds; hover a point for its value, click a legend entry to hide "
+                               "its run.")
+    chart.series = [Series(g["label"], g["real_samples"], g["mean"], g["std"]) for g in groups]
+    return chart
+
+
 def write_report(metrics: dict, out: Path) -> Path:
-    plt = pyplot()
-    images, tables = [], []
-    keys = ["label", "seeds", "final_success", "final_success_std", "kept_policy_test_success", "converged_runs",
-            "samples_to_convergence", "wall_time_s"]
     rq2_size = metrics.get("rq2_expert_samples", 10_000)
+    page = Report("MGH study: RQ1 and RQ2", conclusion(metrics))
+    page.text("Success rate of the deterministic policy on held-out QuadRoom seeds against the real samples flown "
+              "during training (the expert dataset is in the buffer from the start and not counted). Kept policy: "
+              "each run's best evaluation, flown on separate test seeds.")
     for key, title in (("rq1", "RQ1 (Figure 3): MGH by expert-data size"),
-                       ("rq2", f"RQ2 (Figure 4): variants with {rq2_size / 1000:g}K expert samples")):
-        if not metrics.get(key):
-            continue
-        fig, ax = plt.subplots(figsize=(7, 4))
-        for g in metrics[key]:
-            x, m, s = np.array(g["real_samples"]), np.array(g["mean"]), np.array(g["std"])
-            line, = ax.plot(x, m, label=g["label"])
-            ax.fill_between(x, m - s, m + s, color=line.get_color(), alpha=0.15)
-        ax.axhline(0.9, color="grey", ls=":", lw=1)
-        ax.set(xlabel="real samples flown", ylabel="success rate (held-out seeds)", title=title, ylim=(-0.02, 1.02))
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(out / f"{key}.png", dpi=110)
-        plt.close(fig)
-        images.append(f"{key}.png")
-        tables.append(f"<h2>{title}</h2>" + html_table(metrics[key], keys))
-    ratio = metrics.get("mgh_vs_ddpg_her")
-    intro = ("<p>Success rate of the deterministic policy on held-out QuadRoom seeds vs real samples flown during "
-             "training (the expert dataset is in the buffer from the start and not counted). Converged: the first "
-             "evaluation at ≥ 90 % after which none falls below 80 %. Kept policy: each run's best evaluation, flown "
-             "on separate test seeds.</p>")
-    if ratio:
-        intro += (f"<p>Samples to convergence: MGH {ratio['mgh']}, DDPG-HER {ratio['ddpg_her']}; "
-                  f"MGH needs {ratio['fewer_samples_pct']} % fewer ({ratio['paper']}).</p>")
-    (out / "report.html").write_text(html_page("MGH study: RQ1 and RQ2", intro + "".join(tables), images, metrics))
-    return out / "report.html"
+                       ("rq2", f"RQ2 (Figure 4): variants with {rq2_size:,} expert samples")):
+        if metrics.get(key):
+            columns = [Column("label", "run", kind="text"), Column("seeds", "seeds", kind="count"), *COLUMNS]
+            page.heading(title).charts(_curves(metrics[key], title))
+            page.table(Table([_row(g) for g in metrics[key]], columns))
+    return page.write(out)

@@ -8,8 +8,8 @@ from pathlib import Path
 from dataset_tools.split import split
 from dataset_tools.subsample import subsample
 from eval.homography import HomographyScorer
-from eval.report import write_report
 from eval.world_model import evaluate, references, score_run
+from eval.world_model_report import write_report
 from mghdata.errors import BadArgumentError
 from mghdata.lerobot.transitions import load_transitions
 from mghdata.outputs import check_output, remove_path

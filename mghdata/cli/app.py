@@ -34,7 +34,7 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode="
                        "and work with the datasets.\n\nExample: `mghdata demo`")
 dataset_app = typer.Typer(no_args_is_help=True, help="Operations on LeRobot datasets and MCAP flight logs.")
 train_app = typer.Typer(cls=TrainStages, no_args_is_help=True, help="Train stages; each writes a run folder.")
-eval_app = typer.Typer(no_args_is_help=True, help="Evaluations; each writes report.html, metrics.json and PNGs.")
+eval_app = typer.Typer(no_args_is_help=True, help="Evaluations; each writes report.html and metrics.json.")
 sim_app = typer.Typer(no_args_is_help=True, help="Run a simulator directly and watch it.")
 emulate_app = typer.Typer(no_args_is_help=True, help="A real vehicle's wire protocol on this machine, flown by the "
                                                      "simulator.")

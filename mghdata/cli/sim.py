@@ -27,11 +27,13 @@ def sim_tactical(
     max_steps: Annotated[int | None, typer.Option(help="Episode horizon in 1 s steps (default: the "
                                                        "scenario's, 250)."), POSITIVE] = None,
     render: Annotated[Path | None, typer.Option(help="Write a self-contained HTML replay (animated top-down "
-                                                     "view, event list) here.")] = None,
+                                                     "view, readout, event list) here.")] = None,
     from_log: Annotated[Path | None, typer.Option(help="Replay an episode of this tactical log instead of "
                                                        "flying one.")] = None,
     episode: Annotated[int, typer.Option(help="With --from-log: which episode."), NON_NEGATIVE] = 0,
     size: Annotated[int, typer.Option(help="Replay picture size in pixels.")] = 480,
+    follow_view: Annotated[bool, typer.Option("--follow-view", help="Replay: zoom with the fight instead of one "
+                                                                    "fixed view of the whole engagement.")] = False,
     overwrite: Overwrite = False,
 ) -> None:
     """Fly one tactical engagement (or take one from a log), print its outcome, and render a replay.
@@ -56,7 +58,7 @@ def sim_tactical(
     summary = engagement.summary()
     typer.echo(", ".join(f"{k}: {v}" for k, v in summary.items() if v is not None))
     if render is not None:
-        typer.echo(f"replay -> {write_replay(engagement, render, size=size, overwrite=overwrite)}")
+        typer.echo(f"replay -> {write_replay(engagement, render, size=size, overwrite=overwrite, follow=follow_view)}")
 
 
 @emulate_app.command("tello")

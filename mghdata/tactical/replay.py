@@ -78,8 +78,10 @@ def from_log(path: str | Path, episode: int = 0) -> Engagement:
     return Engagement(episode_, recording, Path(path))
 
 
-def write_replay(engagement: Engagement, output: str | Path, size: int = 480, overwrite: bool = False) -> Path:
-    """A self-contained HTML replay (frames inline, no network) of one engagement."""
+def write_replay(engagement: Engagement, output: str | Path, size: int = 480, overwrite: bool = False,
+                 follow: bool = False) -> Path:
+    """A self-contained HTML replay (frames inline, no network) of one engagement: one fixed view of the whole
+    episode, or with ``follow`` a view that zooms with the fight."""
     if not 128 <= size <= 2048:
         raise BadArgumentError(f"--size must be between 128 and 2048, got {size}")
     output = check_output(output, overwrite)
@@ -88,7 +90,8 @@ def write_replay(engagement: Engagement, output: str | Path, size: int = 480, ov
         raise BadArgumentError(f"episode {ep.index} has no frames to replay")
     title = f"{rec.get('scenario', 'tactical')} - episode {ep.index} - {ep.outcome}"
     with engagement.decoding():
-        page = replay_html(ep.frames, ep.events, title, engagement.summary(), rec.get("entities", ()), size)
+        page = replay_html(ep.frames, ep.events, title, engagement.summary(), rec.get("entities", ()), size,
+                           follow=follow)
     with staged_output(output, overwrite) as staging:
         staging.write_text(page, encoding="utf-8")
     return output
