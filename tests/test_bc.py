@@ -122,7 +122,9 @@ def test_cgf_commands_end_to_end(bc_run: Path, tmp_path: Path, cgf_dataset: Path
     metrics = json.loads((tmp_path / "report" / "metrics.json").read_text())
     assert [r["stage"] for r in metrics["runs"]] == ["ppo", "bc"]
     page = (tmp_path / "report" / "report.html").read_text()
-    assert "a2g-3v2: enemy hit per episode" in page and "rule-based F-16s" in page.split("conclusion")[1][:600]
+    conclusion = page.split('class="conclusion">')[1].split("</p>")[0]
+    assert "a2g-3v2: enemy hit per episode" in page
+    assert "above the rule-based F-16s" in conclusion or "below the rule-based F-16s" in conclusion
     flight = tmp_path / "ppo.mcap"
     rec = runner.invoke(app, ["record", "--source", "tactical", "--scenario", "a2g-3v2", "--pilot",
                               f"policy:{bc_run}", "--episodes", "2", "--image-every", "0", "-o", str(flight)])

@@ -209,7 +209,7 @@ def conclusion(metrics: dict) -> str:
     return text[0].upper() + text[1:] + "."
 
 
-def _curves(groups: list[dict], title: str) -> LineChart:
+def _curve_chart(groups: list[dict], title: str) -> LineChart:
     chart = LineChart(title, "real samples flown", "success on held-out seeds", integer_x=True, y_percent=True,
                       y_range=(0.0, 1.0), references=[(0.9, "convergence threshold")],
                       sentence="Mean ± std over seeds; hover a point for its value, click a legend entry to hide "
@@ -228,6 +228,6 @@ def write_report(metrics: dict, out: Path) -> Path:
                        ("rq2", f"RQ2 (Figure 4): variants with {rq2_size:,} expert samples")):
         if metrics.get(key):
             columns = [Column("label", "run", kind="text"), Column("seeds", "seeds", kind="count"), *COLUMNS]
-            page.heading(title).charts(_curves(metrics[key], title))
+            page.heading(title).charts(_curve_chart(metrics[key], title))
             page.table(Table([_row(g) for g in metrics[key]], columns))
     return page.write(out)
