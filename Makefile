@@ -14,12 +14,20 @@ $(BIN)/python:
 
 # System FFmpeg libraries for torchcodec (lerobot's default video backend); mghdata itself
 # reads video through PyAV, which bundles its own, so a machine without apt still works.
+# Debian's Chromium and chromedriver (one package version, so they match and Selenium never downloads a
+# driver) for tests/test_report_pages.py, which opens every report page headless; without them it skips, saying so.
 system-packages:
 	@if command -v ffmpeg >/dev/null; then :; \
 	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
 	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends ffmpeg >/dev/null) \
 	  || echo "warning: could not install ffmpeg; torchcodec will be unavailable (PyAV still works)"; \
 	else echo "note: install ffmpeg (e.g. apt-get install ffmpeg) for torchcodec; PyAV works without it"; fi
+	@if command -v chromedriver >/dev/null; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+	     chromium chromium-driver >/dev/null) \
+	  || echo "warning: could not install chromium and chromium-driver; the report-page tests will skip"; \
+	else echo "note: apt-get install chromium chromium-driver for the report-page tests (they skip without them)"; fi
 
 # djitellopy (the third-party Tello client the tests fly the emulator with) without its dependencies: it
 # needs opencv-python, which would replace the headless OpenCV; the version it imports (2.5.0) needs only av, numpy.

@@ -149,6 +149,16 @@ def nice_ticks(lo: float, hi: float, count: int = 5, integer: bool = False) -> l
     return [start + k * step for k in range(int((hi - start) / step + 1e-9) + 1)]
 
 
+def tick_label(value: float, ticks: Sequence[float], percent: bool = False) -> str:
+    """A tick's text with as many decimals as the tick step needs (0.25 steps: two; 5 steps: none)."""
+    scale, suffix = (100, " %") if percent else (1, "")
+    step = abs(ticks[1] - ticks[0]) * scale if len(ticks) > 1 else 1.0
+    decimals = 0
+    while decimals < 6 and abs(step * 10**decimals - round(step * 10**decimals)) > 1e-6:
+        decimals += 1
+    return f"{value * scale:,.{decimals}f}{suffix}"
+
+
 @dataclass
 class Series:
     """One line of a chart: ``spread`` is ± around it (drawn as a band), ``colour`` as CSS."""
@@ -204,10 +214,11 @@ class LineChart:
         y0 = y0 if lo_valid is None else max(y0, lo_valid)
         y1 = y1 if hi_valid is None else min(y1, hi_valid)
         x0, x1 = (min(xs), max(xs)) if xs else (0.0, 1.0)
-        if x1 <= x0:
-            x1 = x0 + 1
-        if y1 <= y0:
-            y0, y1 = y0 - 0.5, y1 + 0.5
+        if x1 <= x0:  # one point: a little room either side
+            x0, x1 = x0 - 1, x1 + 1
+        least = 0.02 * max(abs(y0), abs(y1)) or 1.0  # flat values: a span whose ticks read apart
+        if y1 - y0 < least:
+            y0, y1 = (y0 + y1 - least) / 2, (y0 + y1 + least) / 2
         pad = 0.04 * (y1 - y0)
         y0, y1 = y0 - pad, y1 + pad
 
@@ -229,12 +240,15 @@ class LineChart:
             return f"{v:,.0f}" if self.integer_x else f"{v:,.4g}"
 
         parts = [f'<rect x="{left}" y="{top}" width="{w}" height="{h}" fill="#fff" stroke="#bbb"/>']
-        for t in nice_ticks(y0, y1):
+        y_ticks, x_ticks = nice_ticks(y0, y1), nice_ticks(x0, x1, integer=self.integer_x)
+        for t in y_ticks:
             parts.append(f'<line x1="{left}" x2="{left + w}" y1="{py(t):.1f}" y2="{py(t):.1f}" stroke="#eee"/>'
-                         f'<text x="{left - 6}" y="{py(t) + 4:.1f}" text-anchor="end">{fmt_y(t)}</text>')
-        for t in nice_ticks(x0, x1, integer=self.integer_x):
+                         f'<text x="{left - 6}" y="{py(t) + 4:.1f}" text-anchor="end">'
+                         f'{tick_label(t, y_ticks, self.y_percent)}</text>')
+        for t in x_ticks:
             parts.append(f'<line y1="{top}" y2="{top + h}" x1="{px(t):.1f}" x2="{px(t):.1f}" stroke="#eee"/>'
-                         f'<text x="{px(t):.1f}" y="{top + h + 16}" text-anchor="middle">{fmt_x(t)}</text>')
+                         f'<text x="{px(t):.1f}" y="{top + h + 16}" text-anchor="middle">'
+                         f'{tick_label(t, x_ticks)}</text>')
         parts.append(f'<text x="{left + w / 2}" y="{self.height - 6}" text-anchor="middle">'
                      f'{html.escape(self.xlabel)}</text>'
                      f'<text transform="translate(14 {top + h / 2}) rotate(-90)" text-anchor="middle">'
@@ -277,9 +291,9 @@ class LineChart:
             f"{html.escape(label)}</li>" for sid, colour, label, dash in legend)
         sentence = " ".join(filter(None, [self.sentence, self._coinciding()]))
         sentence = f'<p class="says">{sentence}</p>' if sentence else ""
-        return (f'<figure class="chart" id="{chart_id}">{sentence}<svg viewBox="0 0 {self.width} {self.height}" '
+        return (f'<figure class="chart" id="{chart_id}"><svg viewBox="0 0 {self.width} {self.height}" '
                 f'width="{self.width}" height="{self.height}" role="img" aria-label="{html.escape(self.title)}">'
-                + "".join(parts) + f'</svg><ul class="legend">{items}</ul></figure>')
+                + "".join(parts) + f'</svg><ul class="legend">{items}</ul>{sentence}</figure>')
 
 
 # --- pages -------------------------------------------------------------------------------------------------------
@@ -299,7 +313,7 @@ svg .title{font-size:13px;font-weight:600}
 .legend{list-style:none;padding:0;margin:.2em 0;display:flex;flex-wrap:wrap;gap:.2em 1.2em;font-size:13px}
 .legend li{cursor:pointer;user-select:none}.legend li.off{opacity:.35}
 .legend svg{vertical-align:middle;margin-right:4px}
-.charts{display:flex;flex-wrap:wrap;gap:1em}footer{margin-top:2em;font-size:13px;color:#555}
+.charts{display:flex;flex-wrap:wrap;gap:1em}.chart{max-width:560px}footer{margin-top:2em;font-size:13px;color:#555}
 """
 
 _TOGGLE = """

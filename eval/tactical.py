@@ -157,7 +157,8 @@ def _charts(metrics: dict) -> list[LineChart]:
                     chart.series.append(Series(f"{r['run']} ({recipe(r)})", curve["steps"], curve[key]))
                 else:  # a BC run has no curve: its evaluated level
                     chart.references.append((r[key], f"{r['run']} ({recipe(r)}, evaluated)"))
-            charts.append(chart)
+            if chart.series:  # a scenario of BC runs alone: their levels are in the tables
+                charts.append(chart)
     return charts
 
 
@@ -182,11 +183,13 @@ def write_report(metrics: dict, out: Path) -> Path:
     page.heading("Baselines").table(Table(base_rows, [Column("scenario", "scenario", kind="text"),
                                                       Column("pilot", "pilot", kind="text"), *EVALUATED],
                                           seeds_key="episodes"))
-    page.heading("Training").charts(*_charts(metrics))
-    marks = [Column(f"enemy_hit@{m // 1000}K", f"at {m:,}", digits=0, missing="the run stopped before")
-             for m in metrics["marks"]]
-    page.table(Table(runs, [Column("run", "run", kind="text"), Column("recipe", "recipe", kind="text"), *marks],
-                     sentence="Smoothed enemy hit at equal agent-steps (the paper's BC-only vs RL-only vs BC+RL)."))
+    if any(metrics["curves"].values()):  # BC runs alone have no training curve
+        page.heading("Training").charts(*_charts(metrics))
+        marks = [Column(f"enemy_hit@{m // 1000}K", f"at {m:,}", digits=0, missing="the run stopped before")
+                 for m in metrics["marks"]]
+        page.table(Table(runs, [Column("run", "run", kind="text"), Column("recipe", "recipe", kind="text"), *marks],
+                         sentence="Smoothed enemy hit at equal agent-steps (the paper's BC-only vs RL-only vs "
+                                  "BC+RL)."))
     return page.write(out)
 
 

@@ -7,9 +7,13 @@ import signal
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import pytest
+
+if TYPE_CHECKING:
+    from selenium.webdriver.remote.webdriver import WebDriver
 
 # Hugging Face must never reach the network, and its caches stay out of the home folder.
 os.environ["HF_HUB_OFFLINE"] = "1"
@@ -84,3 +88,17 @@ def cgf_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("datasets") / "cgf-a2g"
     tactical_to_lerobot(log, out, progress=False)
     return out
+
+
+@pytest.fixture(scope="session")
+def browser() -> Iterator[WebDriver]:
+    """One headless Chromium (Selenium WebDriver) for the session's page checks; skips, saying what to install,
+    where Chromium, chromedriver or selenium is missing (``make test`` installs them when run as root)."""
+    from browser import missing_reason, start_browser
+
+    reason = missing_reason()
+    if reason:
+        pytest.skip(reason)
+    driver = start_browser()
+    yield driver
+    driver.quit()

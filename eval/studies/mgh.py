@@ -139,7 +139,7 @@ def summarise(runs_dir: Path, rq1: bool, rq2: bool, sizes: tuple[int, ...]) -> d
 
     metrics: dict = {}
     if rq1:
-        metrics["rq1"] = [_group(runs_of(f"mgh-{n}"), f"MGH {n // 1000}K") for n in sizes if runs_of(f"mgh-{n}")]
+        metrics["rq1"] = [_group(runs_of(f"mgh-{n}"), f"MGH {n / 1000:g}K") for n in sizes if runs_of(f"mgh-{n}")]
     if rq2:
         metrics["rq2_expert_samples"] = max(sizes)
         metrics["rq2"] = [_group(runs_of(f"{v}-{max(sizes)}"), v) for v in RQ2_VARIANTS
