@@ -1,19 +1,17 @@
-"""``mghdata eval coverage``: the dissertation's test protocol and figures (``002_…`` §5.5, ch. 6).
+"""``mghdata eval coverage``: the test protocol and figures of the dissertation (``002_…`` §5.5, ch. 6) and Li
+et al.'s code.
 
-Every checkpoint of every run flies the test environment — one fixed user
-movement trace, 200 steps — and every user's SINR is kept at every step. A
-run is one seed of one algorithm (read from its ``config.yaml``); runs of the
-same algorithm are aggregated as mean ± std over seeds. ADQN acts greedily on
-its Q values; the actor-critics sample their policy (seeded).
+Every checkpoint of every run flies :mod:`mghdata.coverage.protocol`'s test — one fixed user
+trace, 500 warm-up steps, 2,000 scored steps, deterministic actions — and every user's SINR is
+kept at every scored step. A run is one seed of one algorithm (read from its ``config.yaml``);
+runs of the same algorithm are aggregated as mean ± std over seeds. Baselines fly the same test
+``baseline_runs`` times (shadowing seeds): ``gradient`` (the original's heuristic, the paper's
+greedy), ``oracle`` (the best joint move at the users' true next positions: an upper reference
+that sees the future), ``static`` (stay) and ``random``.
 
-Figures: the SINR CDF of the final checkpoints (±1 std over seeds, medians
-marked: Figures 6.1/6.4/6.8/6.11/6.12), the mean SINR over the test episodes of
-the checkpoints in order (the dissertation's "2000 timesteps"), training
-curves (eq. 5.2 moving average), training time (Figure 6.13) and parameter
-counts (Table 6.1). Baselines: ``greedy`` (§5.4: the best joint move for the
-next step; ``greedy_runs`` times, as §6.1 ran it 10 times), ``greedy-formation``
-(one direction for all UAVs, the literal reading of §5.4) and ``static`` (UAVs
-stay at their start cells).
+Figures: the SINR CDF of the final checkpoints (±1 std over seeds, medians marked: Figures
+6.1/6.4/6.8/6.11/6.12), the mean SINR over the test of the checkpoints in order, training
+curves (eq. 5.2 moving average), training time (Figure 6.13) and parameter counts (Table 6.1).
 """
 
 from __future__ import annotations
@@ -27,23 +25,14 @@ import yaml
 
 from eval.report import Column, LineChart, Report, Series, Table, spread_text
 from mghdata.coverage.env import CoverageEnv
-from mghdata.coverage.log import CoveragePilot, baseline_pilot
-from mghdata.errors import BadInputError
+from mghdata.coverage.log import BASELINE_PILOTS, baseline_pilot
+from mghdata.coverage.protocol import TEST_STEPS, TEST_TRACE_SEED, WARMUP_STEPS, fly_test, test_env
+from mghdata.errors import BadArgumentError, BadInputError
 from mghdata.outputs import check_output, staged_output
-from train.discrete import TEST_TRACE_SEED, DiscretePolicy, checkpoints_of
+from train.discrete import DiscretePolicy, checkpoints_of, coverage_settings
 
 SINR_GRID = np.linspace(-30, 70, 401)
 """dB values where CDFs are sampled (so seeds can be averaged point by point)."""
-
-
-def fly_test(env: CoverageEnv, act: CoveragePilot, seed: int) -> np.ndarray:
-    """One test episode; returns every user's SINR at every step, shape (steps, users)."""
-    obs, _ = env.reset(seed=seed)
-    sinr, truncated = [], False
-    while not truncated:
-        obs, _, _, truncated, info = env.step(act(obs, env))
-        sinr.append(info["sinr_db"])
-    return np.array(sinr)
 
 
 def _summary(sinr: np.ndarray, outage_db: float) -> dict:
@@ -65,8 +54,9 @@ def _run_meta(run: Path) -> dict:
         raise BadInputError("has a damaged config.yaml or summary.json", run) from None
     if not isinstance(cfg, dict) or cfg.get("env") != "coverage":
         raise BadInputError("is not a coverage run (its config.yaml has env != coverage)", run)
-    return {"algo": cfg["algo"], "seed": cfg.get("seed"), "uavs": cfg.get("uavs", 4),
-            "env_options": cfg.get("env_options") or {}, "summary": summary}
+    settings = coverage_settings(cfg)
+    settings.pop("reward", None)  # what the learner was rewarded with does not change the test
+    return {"algo": cfg["algo"], "seed": cfg.get("seed"), "settings": settings, "summary": summary}
 
 
 def _training_curve(run: Path) -> np.ndarray:
@@ -74,37 +64,41 @@ def _training_curve(run: Path) -> np.ndarray:
     return np.array([r["moving_average"] for r in rows])
 
 
-def evaluate(runs: list[Path], greedy: bool = True, greedy_runs: int = 10, static: bool = True,
-             uavs: int = 4, env_options: dict | None = None) -> dict:
-    """Fly the test trace with every checkpoint of ``runs`` and the baselines; returns the metrics."""
+def evaluate(runs: list[Path], baselines: tuple[str, ...] = BASELINE_PILOTS, baseline_runs: int = 10,
+             settings: dict | None = None, warmup: int = WARMUP_STEPS, steps: int = TEST_STEPS) -> dict:
+    """Fly the test with every checkpoint of ``runs`` and the baselines; returns the metrics. ``settings``
+    (``CoverageEnv`` keywords, e.g. ``{"preset": "li2019"}``) are the runs' own when there are runs."""
+    unknown = sorted(set(baselines) - set(BASELINE_PILOTS))
+    if unknown:
+        raise BadArgumentError(f"unknown baselines {', '.join(unknown)}; choose from {', '.join(BASELINE_PILOTS)}")
     metas = {run: _run_meta(run) for run in runs}
-    settings = {(m["uavs"], json.dumps(m["env_options"], sort_keys=True)) for m in metas.values()}
-    if len(settings) > 1:
+    kinds = {json.dumps(m["settings"], sort_keys=True) for m in metas.values()}
+    if len(kinds) > 1:
         raise BadInputError("runs were trained on different coverage settings; evaluate them separately",
                             ", ".join(str(r) for r in runs))
     if metas:
-        first = next(iter(metas.values()))
-        uavs, env_options = first["uavs"], first["env_options"]
-    env = CoverageEnv(n_uavs=uavs, fixed_trace_seed=TEST_TRACE_SEED, **(env_options or {}))
+        settings = next(iter(metas.values()))["settings"]
+    env = test_env(settings or {}, warmup, steps)
     outage_db = env.cfg.outage_sinr_db
     groups: dict[str, dict] = {}
     for run, meta in metas.items():
-        checkpoints = checkpoints_of(run)
         per_checkpoint = []
-        for i, checkpoint in enumerate(checkpoints):
-            policy = DiscretePolicy.load(checkpoint, seed=i)
-            per_checkpoint.append(fly_test(env, lambda obs, _env, p=policy: p(obs), seed=int(meta["seed"] or 0)))
+        for i, checkpoint in enumerate(checkpoints_of(run)):
+            policy = DiscretePolicy.load(checkpoint, deterministic=True, seed=i)
+            per_checkpoint.append(fly_test(env, lambda obs, _env, p=policy: p(obs), int(meta["seed"] or 0), warmup))
         group = groups.setdefault(meta["algo"], {"runs": []})
         group["runs"].append({"run": str(run), "seed": meta["seed"], "final": per_checkpoint[-1],
                               "over_checkpoints": np.concatenate(per_checkpoint), "curve": _training_curve(run),
                               "wall_time_s": meta["summary"]["wall_time_s"],
                               "model_parameters": meta["summary"].get("model_parameters"),
                               "training_parameters": meta["summary"].get("training_parameters")})
-    baselines = (["greedy", "greedy-formation"] if greedy else []) + (["static"] if static else [])
     for name in baselines:
-        seeds = range(1 if name == "static" else greedy_runs)  # static is deterministic but for shadowing
-        groups[name] = {"runs": [{"seed": s, "final": fly_test(env, baseline_pilot(name), seed=s)} for s in seeds]}
-    return _aggregate(groups, outage_db, env)
+        seeds = range(1 if name == "static" else baseline_runs)  # static is deterministic but for shadowing
+        groups[name] = {"runs": [{"seed": s, "final": fly_test(env, baseline_pilot(name, s), s, warmup)}
+                                 for s in seeds]}
+    metrics = _aggregate(groups, outage_db, env)
+    metrics.update(warmup_steps=warmup, test_steps=steps)
+    return metrics
 
 
 def _aggregate(groups: dict[str, dict], outage_db: float, env: CoverageEnv) -> dict:
@@ -131,16 +125,16 @@ def _aggregate(groups: dict[str, dict], outage_db: float, env: CoverageEnv) -> d
             length = min(len(r["curve"]) for r in runs)
             curves = np.stack([r["curve"][:length] for r in runs])
             series[name].update(training_mean=curves.mean(0).tolist(), training_std=curves.std(0).tolist())
-    greedy = next((r for r in table if r["algorithm"] == "greedy"), None)
+    gradient = next((r for r in table if r["algorithm"] == "gradient"), None)
     for row in table:
-        if greedy is not None:
-            row["median_gain_over_greedy_db"] = row["median_sinr_db"] - greedy["median_sinr_db"]
+        if gradient is not None:
+            row["median_gain_over_gradient_db"] = row["median_sinr_db"] - gradient["median_sinr_db"]
     return {"table": table, "series": series, "sinr_grid_db": SINR_GRID.tolist(), "outage_sinr_db": outage_db,
             "test_trace_seed": TEST_TRACE_SEED, "environment": asdict(env.cfg)}
 
 
-PAPER_MEDIAN_DB = {"greedy": -3.00, "a3c": 2.15, "a2c": 4.40, "adqn": 6.63}
-"""Median test SINR in the dissertation (ch. 6): its greedy is a different algorithm from ours (see ``conclusion``)."""
+PAPER_MEDIAN_DB = {"gradient": -3.00, "a3c": 2.15, "a2c": 4.40, "adqn": 6.63}
+"""Median test SINR in the dissertation (ch. 6); its "greedy" is the original's gradient heuristic."""
 
 COLUMNS = [
     Column("algorithm", "algorithm", kind="text"),
@@ -149,7 +143,8 @@ COLUMNS = [
     Column("paper_median_db", "dissertation's median", "dB", missing="the dissertation has no such algorithm"),
     Column("mean_sinr_db", "mean SINR", "dB", spread="mean_sinr_db_std"),
     Column("outage_share", "users in outage", kind="percent", digits=1, spread="outage_share_std"),
-    Column("median_gain_over_greedy_db", "median vs greedy", "dB", missing="no greedy baseline in this evaluation"),
+    Column("median_gain_over_gradient_db", "median vs gradient", "dB",
+           missing="no gradient baseline in this evaluation"),
     Column("train_time_s", "training time", "min", kind="minutes", digits=1, spread="train_time_s_std",
            missing="a baseline: nothing to train"),
     Column("model_parameters", "parameters", kind="count", missing="a baseline: no model"),
@@ -157,7 +152,7 @@ COLUMNS = [
 
 
 def conclusion(metrics: dict) -> str:
-    """The best learner against the greedy baseline and the dissertation, and why our greedy is far above its."""
+    """The best learner against the paper's greedy (the gradient heuristic), static, random and the oracle."""
     rows = {r["algorithm"]: r for r in metrics["table"]}
     learners = [r for r in metrics["table"] if "train_time_s" in r]
     said = []
@@ -165,16 +160,21 @@ def conclusion(metrics: dict) -> str:
         best = max(learners, key=lambda r: r["median_sinr_db"])
         said.append(f"Best learner: {best['algorithm'].upper()} at "
                     f"{spread_text(best['median_sinr_db'], best['median_sinr_db_std'], best['seeds'])} dB median SINR")
-        for name in ("greedy", "static"):
+        for name in ("gradient", "static", "random"):
             if name in rows:
                 gap = best["median_sinr_db"] - rows[name]["median_sinr_db"]
                 said.append(f"{abs(gap):.2f} dB {'above' if gap >= 0 else 'below'} {name} "
                             f"({rows[name]['median_sinr_db']:.2f} dB)")
-    if "greedy" in rows:
-        gap = rows["greedy"]["median_sinr_db"] - PAPER_MEDIAN_DB["greedy"]
-        said.append(f"our greedy sits {gap:.0f} dB above the dissertation's −3.00 dB because it is a different "
-                    "algorithm: it tries all joint moves against the users' true next positions (an oracle), "
-                    "where the dissertation's moves each UAV by a local heuristic")
+        if "static" in rows and "oracle" in rows:
+            span = rows["oracle"]["median_sinr_db"] - rows["static"]["median_sinr_db"]
+            if span > 0:
+                closed = (best["median_sinr_db"] - rows["static"]["median_sinr_db"]) / span
+                said.append(f"closing {100 * closed:.0f} % of the gap from static to the oracle "
+                            f"({rows['oracle']['median_sinr_db']:.2f} dB, which sees the users' next positions)")
+    elif "gradient" in rows:
+        g = rows["gradient"]
+        said.append(f"The gradient baseline (the paper's greedy) reaches {g['median_sinr_db']:.2f} dB median SINR "
+                    f"with {100 * g['outage_share']:.0f} % of users in outage (the dissertation: −3.00 dB, 80 %)")
     if not said:
         return "No algorithm was evaluated."
     text = "; ".join(said)
@@ -210,21 +210,25 @@ def _charts(metrics: dict) -> list[LineChart]:
 def write_report(metrics: dict, out: Path) -> Path:
     rows = [{**r, "paper_median_db": PAPER_MEDIAN_DB.get(r["algorithm"])} for r in metrics["table"]]
     page = Report("UAV coverage: test SINR", conclusion(metrics))
-    page.text(f"Every checkpoint of every run flew the same test user trace (seed {metrics['test_trace_seed']}); "
-              f"the table and the CDF use each run's final checkpoint. Outage: SINR ≤ {metrics['outage_sinr_db']:g} "
-              "dB. Baselines: <i>greedy</i> (the best of all joint moves for the next step), <i>greedy-formation</i> "
-              "(one direction for every UAV), <i>static</i> (UAVs stay at their start cells).")
+    page.text(f"Every checkpoint of every run flew the same test user trace (seed {metrics['test_trace_seed']}): "
+              f"{metrics['warmup_steps']:,} warm-up steps, then {metrics['test_steps']:,} scored steps, acting "
+              f"deterministically; the table and the CDF use each run's final checkpoint. Outage: SINR ≤ "
+              f"{metrics['outage_sinr_db']:g} dB. Baselines: <i>gradient</i> (the original code's heuristic, the "
+              "paper's greedy: each UAV moves toward the half-plane whose users have the lowest SINR), <i>oracle</i> "
+              "(the best of all joint moves at the users' true next positions: an upper reference, it sees the "
+              "future), <i>static</i> (UAVs stay), <i>random</i>.")
     page.heading("Figures").table(Table(rows, COLUMNS, sentence="Learners are mean ± std over runs; baselines over "
                                                                 "repetitions."))
     page.heading("Charts").charts(*_charts(metrics))
     return page.write(out)
 
 
-def eval_coverage(runs: list[Path], output: Path, greedy: bool = True, greedy_runs: int = 10,
-                  overwrite: bool = False) -> dict:
+def eval_coverage(runs: list[Path], output: Path, baselines: tuple[str, ...] = BASELINE_PILOTS,
+                  baseline_runs: int = 10, settings: dict | None = None, warmup: int = WARMUP_STEPS,
+                  steps: int = TEST_STEPS, overwrite: bool = False) -> dict:
     """Evaluate, then write ``report.html`` and ``metrics.json`` into ``output``."""
     check_output(output, overwrite, inputs=runs)  # before the evaluation, not after it
-    metrics = evaluate([Path(r) for r in runs], greedy=greedy, greedy_runs=greedy_runs)
+    metrics = evaluate([Path(r) for r in runs], baselines, baseline_runs, settings, warmup, steps)
     with staged_output(output, overwrite, inputs=runs) as out:
         out.mkdir(parents=True)
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=str))

@@ -19,6 +19,13 @@ if TYPE_CHECKING:
 os.environ["HF_HUB_OFFLINE"] = "1"
 os.environ.setdefault("HF_HOME", tempfile.mkdtemp(prefix="mghdata-hf-"))
 cv2.setNumThreads(1)
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # Two test workers on two cores: one thread each (and in the processes they start), or the torch tests'
+    # thread pools fight over the cores and the suite is no faster than one worker.
+    os.environ["OMP_NUM_THREADS"] = os.environ["MKL_NUM_THREADS"] = "1"
+    import torch
+
+    torch.set_num_threads(1)
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 

@@ -90,12 +90,13 @@ def test_joint_action_digits_and_moves():
     np.testing.assert_array_equal(apply_moves(uavs, np.array([3, 0]), two_cells), [[0, 2], [3, 0]])
 
 
-def test_env_passes_gymnasium_checks_and_is_deterministic_by_seed():
-    env = gym.make("mghdata/Coverage-v0", grid_size=20, users_per_group=3)
+@pytest.mark.parametrize("preset", ["li2019", "dissertation"])
+def test_env_passes_gymnasium_checks_and_is_deterministic_by_seed(preset: str):
+    env = gym.make("mghdata/Coverage-v0", preset=preset, grid_size=20, users_per_group=3)
     check_env(env.unwrapped)
 
     def rollout(seed: int) -> list[float]:
-        e = CoverageEnv(grid_size=20, users_per_group=3)
+        e = CoverageEnv(preset=preset, grid_size=20, users_per_group=3)
         e.reset(seed=seed)
         e.action_space.seed(seed)
         return [e.step(e.action_space.sample())[1] for _ in range(20)]
@@ -105,7 +106,7 @@ def test_env_passes_gymnasium_checks_and_is_deterministic_by_seed():
 
 
 def test_observation_grids_reward_and_episode_length():
-    env = CoverageEnv(grid_size=30, users_per_group=5, reward="li2019")
+    env = CoverageEnv(preset="dissertation", grid_size=30, users_per_group=5, reward="li2019")
     obs, info = env.reset(seed=1)
     assert obs.shape == (2, 30, 30) and obs.dtype == np.float32
     assert obs[0].sum() == env.cfg.n_uavs and obs[0][tuple(info["uavs"].T)].all()
@@ -116,10 +117,27 @@ def test_observation_grids_reward_and_episode_length():
         obs, reward, terminated, truncated, info = env.step(0)
         steps += 1
         assert not terminated
-        expected = max(info["mean_sinr_db"] / 20 - info["outages"] / env.cfg.n_users, -1.0)
+        expected = max(info["mean_sinr_db"] / 20 - info["new_outages"] / env.cfg.n_users, -1.0)
         assert reward == pytest.approx(expected)
-        assert info["outages"] == int((info["sinr_db"] <= 0).sum())
+        assert info["outages"] == int((info["sinr_db"] <= 0).sum()) >= info["new_outages"]
     assert steps == env.cfg.episode_steps == 200
+
+
+def test_li2019_preset_observes_association_maps_and_its_users_keep_moving_across_resets():
+    env = CoverageEnv(preset="li2019", grid_size=40, users_per_group=5)
+    assert env.cfg.uav_step_cells == 2 and env.cfg.freeze_cells == 4 and env.cfg.handover_steps == 3
+    obs, info = env.reset(seed=3)
+    assert obs.shape == (5, 40, 40) and obs[0].sum() == 4 and obs[1:].sum() == env.cfg.n_users
+    assert np.array_equal(info["users"], np.floor(info["users"]))  # integer cells, as the original's
+    for _ in range(5):
+        obs, *_, info = env.step(0)
+    last = info["users"]
+    assert obs[1:].sum(axis=(1, 2)).tolist() == np.bincount(env.sim.serving, minlength=4).tolist()
+    _, again = env.reset()  # unseeded: the generator runs on, the episode starts where the users are
+    assert np.abs(again["users"] - last).max() <= 7  # two generator steps of < 3 cells, and the truncation
+    _, first = CoverageEnv(preset="li2019", grid_size=40, users_per_group=5).reset(seed=3)
+    assert not np.array_equal(again["users"], first["users"])
+    assert np.array_equal(env.reset(seed=3)[1]["users"], first["users"])  # seeded: the same episode again
 
 
 def test_fixed_trace_replays_the_same_users_whatever_the_seed():
@@ -136,14 +154,14 @@ def test_fixed_trace_replays_the_same_users_whatever_the_seed():
     assert not np.array_equal(training.reset(seed=1)[1]["users"], training.reset(seed=2)[1]["users"])
 
 
-def test_greedy_is_never_worse_than_staying_on_the_next_step():
-    env = CoverageEnv(shadowing_std_db=0.0)
+def test_oracle_is_never_worse_than_staying_on_the_next_step():
+    env = CoverageEnv(preset="dissertation", shadowing_std_db=0.0)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     better = 0
     for _ in range(40):
         greedy, stay = copy.deepcopy(env), copy.deepcopy(env)
-        g = greedy.step(greedy.greedy_action())[-1]["mean_sinr_db"]
+        g = greedy.step(greedy.oracle_action())[-1]["mean_sinr_db"]
         s = stay.step(0)[-1]["mean_sinr_db"]
         assert g >= s - 1e-9
         better += g > s + 1e-6
@@ -151,8 +169,23 @@ def test_greedy_is_never_worse_than_staying_on_the_next_step():
     assert better > 10  # and it does move when moving helps
 
 
+def test_gradient_baseline_never_stays_and_fares_as_the_dissertation_says():
+    """The paper's greedy on the test protocol: a median near its −3.00 dB and most users in outage."""
+    from mghdata.coverage.log import baseline_pilot
+    from mghdata.coverage.protocol import fly_test, test_env
+
+    env = test_env({"preset": "li2019"}, warmup=100, steps=400)
+    env.reset(seed=0)
+    assert all(0 not in decode_joint_action(env.gradient_action(), 4) for _ in range(5))
+    sinr = fly_test(env, baseline_pilot("gradient"), seed=0, warmup=100)
+    assert sinr.shape == (400, 40)
+    assert np.median(sinr) < 2.0 and (sinr <= 0).mean() > 0.4
+
+
 def test_unknown_settings_are_rejected():
     with pytest.raises(TypeError, match="grid_sise"):
         CoverageEnv(grid_sise=10)
     with pytest.raises(ValueError, match="reward"):
         CoverageEnv(reward="throughput")
+    with pytest.raises(ValueError, match="preset"):
+        CoverageEnv(preset="li2020")

@@ -246,25 +246,27 @@ def test_coverage_train_eval_record_end_to_end(tmp_path):
                     "-o", str(tmp_path / algo), cwd=tmp_path)
         assert done.returncode == 0, done.stderr
         assert "episodes in" in done.stdout
-    done = _cli("eval", "coverage", str(tmp_path / "a2c"), str(tmp_path / "adqn"), "--greedy-runs", "2",
-                "-o", str(tmp_path / "report"), cwd=tmp_path)
+    done = _cli("eval", "coverage", str(tmp_path / "a2c"), str(tmp_path / "adqn"), "--baseline-runs", "2",
+                "--warmup-steps", "10", "--test-steps", "30", "-o", str(tmp_path / "report"), cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     metrics = json.loads((tmp_path / "report" / "metrics.json").read_text())
-    names = [row["algorithm"] for row in metrics["table"]]
-    assert names == ["a2c", "adqn", "greedy", "greedy-formation", "static"]
-    greedy = metrics["table"][2]
-    static = metrics["table"][4]
-    assert greedy["mean_sinr_db"] > static["mean_sinr_db"]  # the baseline does something
+    rows = {row["algorithm"]: row for row in metrics["table"]}
+    assert list(rows) == ["a2c", "adqn", "gradient", "oracle", "static", "random"]
+    assert rows["oracle"]["mean_sinr_db"] > rows["static"]["mean_sinr_db"]  # the baseline does something
+    assert metrics["environment"]["freeze_cells"] == 4  # the runs' preset (li2019, the default) flew the test
     page = (tmp_path / "report" / "report.html").read_text()
     assert "SINR of all users over the test episode" in page and "Best learner: " in page
-    assert len(metrics["series"]["a2c"]["test_mean_sinr"]) == 8 * 40  # each of the 8 checkpoints flew the trace
-    done = _cli("record", "--source", "coverage", "--pilot", f"policy:{tmp_path / 'adqn'}", "--episodes", "2",
+    assert len(metrics["series"]["a2c"]["test_mean_sinr"]) == 8 * 30  # each of the 8 checkpoints flew the test
+    done = _cli("record", "--source", "coverage", "--pilot", f"policy:{tmp_path / 'adqn'}", "--test-trace",
                 "-o", str(tmp_path / "cov.mcap"), cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     from mghdata.log.reader import FlightLogReader
 
-    states = [m.json() for m in FlightLogReader(tmp_path / "cov.mcap").messages(topics=["/coverage/state"])]
-    assert len(states) == 80 and len(states[0]["sinr_db"]) == 12 and len(states[0]["uav_cells"]) == 4
+    reader = FlightLogReader(tmp_path / "cov.mcap")
+    states = [m.json() for m in reader.messages(topics=["/coverage/state"])]
+    assert len(states) == 2000 and states[0]["step"] == 501  # the test protocol: 500 warm-up steps not logged
+    assert len(states[0]["sinr_db"]) == 12 and len(states[0]["uav_cells"]) == 4
+    assert reader.recording()["environment"]["grid_size"] == 24  # the policy's own environment
 
 
 def test_coverage_cli_bad_inputs(tmp_path):
@@ -285,8 +287,9 @@ def test_coverage_recording_interrupted_by_ctrl_c_is_complete(tmp_path):
     from mghdata.log.reader import FlightLogReader
 
     path = tmp_path / "cov.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "mghdata.cli", "record", "--source", "coverage", "--pilot", "greedy",
-                             "--episodes", "50", "-o", str(path)], stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    proc = subprocess.Popen([sys.executable, "-m", "mghdata.cli", "record", "--source", "coverage", "--pilot",
+                             "gradient", "--episodes", "50", "-o", str(path)], stderr=subprocess.PIPE, text=True,
+                            cwd=tmp_path)
     deadline = time.time() + 60
     while not (path.exists() and path.stat().st_size > 20_000):
         assert proc.poll() is None and time.time() < deadline, proc.stderr.read()

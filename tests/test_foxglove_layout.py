@@ -43,8 +43,8 @@ def record_tactical_log(path: Path) -> None:
 
 
 def record_coverage_log(path: Path) -> None:
-    env = CoverageEnv(CoverageConfig(users_per_group=3, episode_steps=6, preroll_steps=5))
-    record_coverage(env, baseline_pilot("greedy"), path, 1, seed=0, pilot_name="greedy")
+    env = CoverageEnv(CoverageConfig.preset("li2019", users_per_group=3, episode_steps=6))
+    record_coverage(env, baseline_pilot("gradient"), path, 1, seed=0, pilot_name="gradient")
 
 
 RECORDERS = {"flight": record_flight, "tactical": record_tactical_log, "coverage": record_coverage_log}

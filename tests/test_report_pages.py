@@ -119,7 +119,7 @@ def test_coverage_report(browser: WebDriver, tmp_path: Path) -> None:
                              lr=1e-3, env_options={"grid_size": 24, "users_per_group": 3, "episode_steps": 40}),
                     progress=False)
     out = tmp_path / "report"
-    eval_coverage([run], out, greedy=True, greedy_runs=2)
+    eval_coverage([run], out, baseline_runs=2, warmup=10, steps=40)
     check_report(browser, out / "report.html")
 
 

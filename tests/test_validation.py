@@ -76,7 +76,7 @@ FLAG_CASES = [
     (["eval", "policy", "DATA", "--episodes", "0"], "--episodes"),
     (["eval", "tactical", "DATA", "-o", OUT, "--episodes", "0"], "--episodes"),
     (["eval", "tactical", "DATA", "-o", OUT, "--smoothing", "-2"], "--smoothing"),
-    (["eval", "coverage", "-o", OUT, "--greedy-runs", "0"], "--greedy-runs"),
+    (["eval", "coverage", "-o", OUT, "--baseline-runs", "0"], "--baseline-runs"),
     (["eval", "study", "--dataset", "DATA", "-o", OUT, "--seeds", "0"], "--seeds"),
     (["eval", "study", "--dataset", "DATA", "-o", OUT, "--real-samples", "0"], "--real-samples"),
     (["eval", "study", "--dataset", "DATA", "-o", OUT, "--jobs", "0"], "--jobs"),

@@ -21,7 +21,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from mghdata.coverage.env import REWARDS
+from mghdata.coverage.env import DEFAULT_PRESET, REWARDS
+from mghdata.coverage.sim import PRESETS
 from mghdata.errors import BadArgumentError, BadInputError
 from mghdata.schema import (
     Device,
@@ -56,8 +57,11 @@ class RLConfig:
     """``coverage`` or a gymnasium env id with discrete actions (e.g. CartPole-v1)."""
     uavs: PositiveInt = 4
     """Coverage: number of UAV base stations (the joint action space is 5**uavs)."""
-    reward: Literal[REWARDS] = "sinr"
-    """Coverage: ``sinr`` (mean user SINR dB, the dissertation's) or ``li2019`` (the original's)."""
+    preset: Literal[tuple(PRESETS)] = DEFAULT_PRESET
+    """Coverage: ``li2019`` (the original code's environment) or ``dissertation`` (its text read literally)."""
+    reward: Literal[REWARDS] | None = None
+    """Coverage: None (the preset's), ``sinr`` (mean user SINR dB), ``li2019`` (max(meanSINR/20 - newOutages/users,
+    -1)) or ``fork`` (max(meanSINR/40, -1), the dissertation's fork)."""
     env_options: dict = field(default_factory=dict)
     """Extra env settings (coverage: any CoverageConfig field, e.g. grid_size)."""
     episodes: PositiveInt = 1000
@@ -124,14 +128,21 @@ def set_learning_rate(optimiser: torch.optim.Optimizer, cfg: RLConfig, episodes_
 
 # --- environments ----------------------------------------------------------------------------------
 
-def make_env(cfg: RLConfig, test: bool = False) -> gym.Env:
-    """The training env, or (``test``) the coverage test env with its one fixed user trace."""
+def coverage_settings(meta: dict) -> dict:
+    """``CoverageEnv`` keyword arguments from a run's config or a checkpoint's sidecar (runs from before presets
+    flew the ``dissertation`` environment)."""
+    reward = {"reward": meta["reward"]} if meta.get("reward") else {}
+    return {"preset": meta.get("preset", "dissertation"), "n_uavs": meta.get("uavs", 4), **reward,
+            **(meta.get("env_options") or {})}
+
+
+def make_env(cfg: RLConfig) -> gym.Env:
+    """The training env."""
     if cfg.env == "coverage":
         from mghdata.coverage.env import CoverageEnv
 
         try:
-            return CoverageEnv(n_uavs=cfg.uavs, reward=cfg.reward,
-                               fixed_trace_seed=TEST_TRACE_SEED if test else None, **cfg.env_options)
+            return CoverageEnv(**coverage_settings(vars(cfg)))
         except (TypeError, ValueError) as exc:
             raise BadArgumentError(f"coverage env: {exc}") from None
     try:
@@ -333,8 +344,9 @@ def save_checkpoint(path: Path, model: nn.Module, cfg: RLConfig, n_obs: int, n_a
     """Weights as safetensors; algorithm, shapes and the env settings in a JSON sidecar."""
     save_weights(path, model.state_dict(), {
         "format_version": FORMAT_VERSION, "algo": cfg.algo, "kind": model.kind, "n_obs": n_obs,
-        "n_actions": n_actions, "hidden": list(cfg.hidden), "episode": episode, "env": cfg.env, "uavs": cfg.uavs,
-        "reward": cfg.reward, "env_options": cfg.env_options, "factors": cfg.uavs if cfg.factored else None})
+        "n_actions": n_actions, "hidden": list(cfg.hidden), "episode": episode, "env": cfg.env,
+        "uavs": cfg.uavs, "preset": cfg.preset, "reward": cfg.reward, "env_options": cfg.env_options,
+        "factors": cfg.uavs if cfg.factored else None})
 
 
 def checkpoints_of(run: str | Path) -> list[Path]:

@@ -32,15 +32,17 @@ def quad_pilot(name: str) -> Pilot:
     return make_pilot(name)
 
 
-def coverage_pilot(name: str, seed: int | None = None) -> tuple[CoveragePilot, dict]:
-    """Coverage: a baseline or ``policy:RUN`` (a ``train a2c|a3c|adqn`` run); also the env settings it needs."""
+def coverage_pilot(name: str, seed: int | None = None, deterministic: bool = False) -> tuple[CoveragePilot, dict]:
+    """Coverage: a baseline or ``policy:RUN`` (a ``train a2c|a3c|adqn`` run; ``deterministic``: argmax, as the
+    test protocol acts); also the env settings it needs."""
     if name.startswith(POLICY):
-        from train.discrete import DiscretePolicy
+        from train.discrete import DiscretePolicy, coverage_settings
 
-        policy = DiscretePolicy.load(_run(name), seed=seed or 0)
+        policy = DiscretePolicy.load(_run(name), deterministic=deterministic, seed=seed or 0)
         if policy.meta.get("env") != "coverage":
             raise BadArgumentError(f"{name}: trained on {policy.meta.get('env')}, not the coverage env")
-        settings = {"n_uavs": policy.meta["uavs"], **policy.meta.get("env_options", {})}
+        settings = coverage_settings(policy.meta)
+        settings.pop("reward", None)
         return (lambda obs, env: policy(obs)), settings
     if name in BASELINE_PILOTS:
         return baseline_pilot(name, seed), {}

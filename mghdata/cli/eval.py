@@ -10,7 +10,7 @@ import typer
 from mghdata.cli.app import Output, Overwrite, app, eval_app, int_list
 from mghdata.cli.options import checked
 from mghdata.errors import BadArgumentError
-from mghdata.schema import POSITIVE
+from mghdata.schema import NON_NEGATIVE, POSITIVE
 
 
 @eval_app.command("policy")
@@ -90,20 +90,29 @@ def eval_coverage_command(
     runs: Annotated[list[Path] | None, typer.Argument(help="Coverage training runs (one per seed and algorithm).")]
     = None,
     output: Output = Path("reports/coverage"),
-    greedy: Annotated[bool, typer.Option("--greedy/--no-greedy", help="Include the greedy baseline.")] = True,
-    greedy_runs: Annotated[int, typer.Option(help="Test episodes of the greedy baseline (shadowing seeds)."),
-                           POSITIVE] = 10,
+    baselines: Annotated[str, typer.Option(help="Comma-separated: gradient (the paper's greedy), oracle (sees "
+                                                "the users' next positions), static, random; '' for none.")]
+    = "gradient,oracle,static,random",
+    baseline_runs: Annotated[int, typer.Option(help="Test flights of each baseline (shadowing seeds; static "
+                                                    "flies once)."), POSITIVE] = 10,
+    preset: Annotated[str, typer.Option(help="Baselines alone: the environment (li2019 or dissertation); with "
+                                             "runs, theirs.")] = "li2019",
+    warmup_steps: Annotated[int, typer.Option(help="Unscored steps after the reset."), NON_NEGATIVE] = 500,
+    test_steps: Annotated[int, typer.Option(help="Scored steps."), POSITIVE] = 2000,
     overwrite: Overwrite = False,
 ) -> None:
-    """Fly every checkpoint of each run on the fixed test trace; SINR CDFs, outages, training curves and times.
+    """Fly every checkpoint of each run, and the baselines, on the test protocol (one fixed user trace, warm-up,
+    scored steps, deterministic actions); SINR CDFs, outages, training curves and times.
 
-    Example: `mghdata eval coverage runs/a2c-cov runs/a3c-cov runs/adqn-cov --greedy -o reports/coverage`
+    Example: `mghdata eval coverage runs/a2c-cov runs/a3c-cov runs/adqn-cov -o reports/coverage`
     """
     from eval.coverage import eval_coverage
 
-    if not runs and not greedy:
-        raise BadArgumentError("nothing to evaluate: give runs, or --greedy")
-    metrics = eval_coverage(runs or [], output, greedy=greedy, greedy_runs=greedy_runs, overwrite=overwrite)
+    names = tuple(b.strip() for b in baselines.split(",") if b.strip())
+    if not runs and not names:
+        raise BadArgumentError("nothing to evaluate: give runs, or --baselines")
+    metrics = eval_coverage(runs or [], output, names, baseline_runs, {"preset": preset}, warmup_steps, test_steps,
+                            overwrite=overwrite)
     for row in metrics["table"]:
         typer.echo(f"{row['algorithm']:>8}: median SINR {row['median_sinr_db']:6.2f} ± "
                    f"{row['median_sinr_db_std']:.2f} dB, outage {row['outage_share']:.0%} ({row['seeds']} seeds)")

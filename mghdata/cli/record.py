@@ -37,8 +37,8 @@ def record(
                                                 "its SDK) or mavlink (an ArduPilot / PX4 autopilot); "
                                                 "the real ones behind the safety guard.")] = Source.sim,
     pilot: Annotated[str, typer.Option(help="sim: expert (scripted, human-like), random, keyboard or policy:RUN "
-                                            "(a `train ddpg` run); coverage: policy:RUN, greedy, random or "
-                                            "static; tactical: rules (= expert, the rule-based F-16s), "
+                                            "(a `train ddpg` run); coverage: policy:RUN, gradient, oracle, "
+                                            "static or random; tactical: rules (= expert, the rule-based F-16s), "
                                             "random or policy:RUN (a `train bc`/`train ppo` run).")] = "expert",
     samples: Annotated[int | None, typer.Option(help="Stop after this many control steps (finishing the "
                                                      "episode)."), POSITIVE] = None,
@@ -54,8 +54,11 @@ def record(
     wind: Annotated[float, typer.Option(help="Mean wind speed in m/s (simulator)."), NON_NEGATIVE] = 0.0,
     gust: Annotated[float, typer.Option(help="Wind gust standard deviation in m/s (simulator)."),
                     NON_NEGATIVE] = 0.0,
-    test_trace: Annotated[bool, typer.Option("--test-trace", help="coverage: fly the fixed test user trace "
-                                                                  "of `eval coverage`.")] = False,
+    test_trace: Annotated[bool, typer.Option("--test-trace", help="coverage: fly `eval coverage`'s test (the "
+                                                                  "fixed trace, 500 warm-up steps unlogged, "
+                                                                  "2,000 logged).")] = False,
+    preset: Annotated[str, typer.Option(help="coverage: li2019 (the original code's environment) or "
+                                             "dissertation; a policy:RUN flies its own.")] = "li2019",
     scenario: Annotated[str, typer.Option(help="tactical: a built-in scenario (a2a-3v3, a2g-3v3, a2g-3v2) or a "
                                                "scenario YAML file.")] = "a2a-3v3",
     random_starts: Annotated[bool, typer.Option("--random-starts", help="tactical: randomise every episode's "
@@ -98,7 +101,7 @@ def record(
     flights/ppo.mcap`
     """
     if source == Source.coverage:
-        _record_coverage(output, pilot, episodes or 1, seed, test_trace, overwrite)
+        _record_coverage(output, pilot, episodes or 1, seed, test_trace, preset, overwrite)
         return
     if source == Source.tactical:
         if samples is not None or duration is not None:
@@ -131,17 +134,22 @@ def record(
                      f"{summary.success_rate:.0%} -> {summary.path}", summary.interrupted)
 
 
-def _record_coverage(output: Path, pilot: str, episodes: int, seed: int | None, test_trace: bool,
+def _record_coverage(output: Path, pilot: str, episodes: int, seed: int | None, test_trace: bool, preset: str,
                      overwrite: bool) -> None:
     from mghdata.coverage.env import CoverageEnv
     from mghdata.coverage.log import record_coverage
-    from train.discrete import TEST_TRACE_SEED
+    from mghdata.coverage.protocol import WARMUP_STEPS, test_env
     from train.pilots import coverage_pilot
 
-    act, settings = coverage_pilot(pilot, seed)
-    env = CoverageEnv(fixed_trace_seed=TEST_TRACE_SEED if test_trace else None, **settings)
+    act, settings = coverage_pilot(pilot, seed, deterministic=test_trace)
+    settings = {"preset": preset, **settings}
+    try:
+        env = test_env(settings) if test_trace else CoverageEnv(**settings)
+    except (TypeError, ValueError) as exc:
+        raise BadArgumentError(f"coverage env: {exc}") from None
     with recording(output, overwrite) as log:
-        rec = record_coverage(env, act, log, episodes, seed=seed, pilot_name=pilot)
+        rec = record_coverage(env, act, log, episodes, seed=seed, pilot_name=pilot,
+                              warmup=WARMUP_STEPS if test_trace else 0)
         _refuse_empty(log, rec.interrupted)
     finish_recording(f"{rec.episodes} episodes, {rec.steps} steps, mean SINR {rec.mean_sinr_db:.2f} dB -> "
                      f"{rec.path}", rec.interrupted)

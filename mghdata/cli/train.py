@@ -104,8 +104,9 @@ _DISCRETE = {
 }
 for _algo, (_text, _example) in _DISCRETE.items():
     stages.command(_algo)(stage_command(
-        RLConfig, [Flag("env"), Flag("uavs"), Flag("reward"), Flag("episodes", ("--steps", "--episodes")),
-                   Flag("workers"), Flag("lr"), Flag("gamma"), Flag("update_every"), Flag("entropy_coef"),
+        RLConfig, [Flag("env"), Flag("preset"), Flag("uavs"), Flag("reward"),
+                   Flag("episodes", ("--steps", "--episodes")), Flag("workers"), Flag("lr"), Flag("gamma"),
+                   Flag("update_every"), Flag("entropy_coef"),
                    Flag("factored", ("--factored/--joint",)), Flag("backend"), Flag("ray_address"), *SHARED],
         _discrete, f"{_text} `--steps` counts episodes, all workers together; defaults are the dissertation's "
                    f"Table 5.1.\n\nExample: `{_example}`",

@@ -10,7 +10,6 @@ progress and leaves a finished, readable file.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -18,6 +17,7 @@ import numpy as np
 
 from mghdata import __version__
 from mghdata.coverage.env import CoverageEnv
+from mghdata.coverage.protocol import CoveragePilot
 from mghdata.coverage.scene import scene_message
 from mghdata.coverage.sim import decode_joint_action
 from mghdata.log.schemas import TOPIC_ACTION, TOPIC_COVERAGE, TOPIC_COVERAGE_IMAGE, TOPIC_EPISODE, TOPIC_SCENE
@@ -27,19 +27,16 @@ from mghdata.recorder import StopRequest
 STEP_NS = 1_000_000_000
 """Log time advances one second per env step (the env has no physical clock)."""
 
-CoveragePilot = Callable[[np.ndarray, CoverageEnv], int]
-"""Maps an observation (and the env, for baselines that plan on it) to a joint action."""
-
-
-BASELINE_PILOTS = ("greedy", "greedy-formation", "static", "random")
+BASELINE_PILOTS = ("gradient", "oracle", "static", "random")
 
 
 def baseline_pilot(name: str, seed: int | None = None) -> CoveragePilot:
-    """The coverage baselines as pilots: greedy (joint or one-direction), static (stay) or random."""
+    """The coverage baselines as pilots: ``gradient`` (the original's heuristic: the paper's greedy), ``oracle``
+    (the best joint move at the users' true next positions: an upper reference), ``static`` (stay), ``random``."""
     rng = np.random.default_rng(seed)
     pilots: dict[str, CoveragePilot] = {
-        "greedy": lambda obs, env: env.greedy_action(),
-        "greedy-formation": lambda obs, env: env.greedy_action(formation=True),
+        "gradient": lambda obs, env: env.gradient_action(),
+        "oracle": lambda obs, env: env.oracle_action(),
         "static": lambda obs, env: 0,
         "random": lambda obs, env: int(rng.integers(env.action_space.n)),
     }
@@ -56,8 +53,9 @@ class CoverageRecording:
 
 
 def record_coverage(env: CoverageEnv, pilot: CoveragePilot, output: str | Path, episodes: int,
-                    seed: int | None = None, pilot_name: str = "") -> CoverageRecording:
-    """Fly ``episodes`` episodes with ``pilot`` and log every step."""
+                    seed: int | None = None, pilot_name: str = "", warmup: int = 0) -> CoverageRecording:
+    """Fly ``episodes`` episodes with ``pilot`` and log every step after the first ``warmup`` of each (the test
+    protocol's unscored steps: :mod:`mghdata.coverage.protocol`)."""
     meta = {"source": "coverage", "vehicle": "coverage-env", "software": f"mghdata {__version__}",
             "seed": seed, "pilot": pilot_name, "environment": asdict(env.cfg),
             "control_rate_hz": STEP_NS / 1e9}
@@ -75,8 +73,10 @@ def record_coverage(env: CoverageEnv, pilot: CoveragePilot, output: str | Path, 
             while not truncated and not stop.requested:
                 action = int(pilot(obs, env))
                 obs, reward, _, truncated, info = env.step(action)
-                t += STEP_NS
                 step += 1
+                if step <= warmup:
+                    continue
+                t += STEP_NS
                 log.write_json(TOPIC_ACTION, t, {"episode": episode, "step": step, "names": names,
                                                  "values": [action, *decode_joint_action(action, env.cfg.n_uavs)
                                                             .tolist()]})
@@ -84,7 +84,7 @@ def record_coverage(env: CoverageEnv, pilot: CoveragePilot, output: str | Path, 
                     "episode": episode, "step": step, "uav_cells": info["uavs"].tolist(),
                     "user_cells": np.round(info["users"], 3).tolist(), "cell_size_m": env.cfg.cell_size_m,
                     "sinr_db": np.round(info["sinr_db"], 3).tolist(), "mean_sinr_db": info["mean_sinr_db"],
-                    "outages": info["outages"], "reward": reward})
+                    "outages": info["outages"], "new_outages": info["new_outages"], "reward": reward})
                 log.write_image(t, _render(env), topic=TOPIC_COVERAGE_IMAGE, frame_id="arena", fmt="png")
                 log.write_json(TOPIC_SCENE, t, scene_message(env.cfg, info["uavs"].tolist(), info["users"].tolist(),
                                                              info["sinr_db"].tolist(), t))

@@ -14,9 +14,12 @@ baseline) can look one step ahead and a test trace is one fixed array.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Literal
 
 import numpy as np
+
+from mghdata.coverage.li2019 import Handover, Li2019Mobility, cells, li2019_moves, observation
 
 MOVES = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]])
 """Per-UAV moves: stay, +x (east), -x (west), +y (north), -y (south)."""
@@ -69,18 +72,50 @@ class CoverageConfig:
     """A user at or below this SINR is in outage (Li et al. OUT_THRESH = 0; dissertation §6.5)."""
     episode_steps: int = 200
     """Steps per episode (dissertation §5.4)."""
+    freeze_cells: float | None = None
+    """Li et al. ue_mobility.BS_move (MIN_BS_DIST + BS_STEP = 4): a UAV whose cell before the move is within this
+    many cells of another's cannot move, so a pair that close stays frozen for the episode; moves stay strictly
+    inside the original's bounds (:func:`mghdata.coverage.li2019.li2019_moves`). None: the move's target is
+    tested against ``min_uav_separation_cells`` instead."""
+    handover_steps: int = 0
+    """Li et al. channel.py hoBufDepth = 3 (with hoThresh_db = 1 dB): a user changes UAV only after the same better
+    one led this many steps by > 1 dB, and reports its serving UAV's SINR. 0: each user takes its best UAV every
+    step."""
+    integer_users: bool = False
+    """Li et al. mobile_env.py: RPGM positions truncated to integer cells (``.astype(int)``)."""
+    mobility: Literal["episode", "li2019"] = "episode"
+    """``episode``: a fresh RPGM trace per reset (aggregate/de-aggregate period); ``li2019``: the original generator
+    (200 aggregating steps, then 100 de-aggregating / 10 aggregating), one per env, warmed up once, continuing
+    across resets (:class:`mghdata.coverage.li2019.Li2019Mobility`)."""
+    observation: Literal["occupancy", "association"] = "occupancy"
+    """``occupancy``: UAV and user grids (2, N, N), 1 where occupied; ``association``: Li et al.'s UAV counts and one
+    map per UAV of the users it serves (n_uavs + 1, N, N), counts."""
+    reward: Literal["sinr", "li2019", "fork"] = "sinr"
+    """``sinr``: mean user SINR in dB (dissertation eq. 5.1); ``li2019``: max(meanSINR/20 - newOutages/users, -1)
+    (Li et al. mobile_env.py); ``fork``: max(meanSINR/40, -1) (the dissertation's fork of the original)."""
 
     def __post_init__(self) -> None:
         if self.n_uavs < 1 or self.users_per_group < 1:
             raise ValueError("need at least one UAV and one user per group")
         if self.grid_size < 4:
             raise ValueError("grid_size must be at least 4 cells")
+        for name, allowed in (("mobility", ("episode", "li2019")), ("observation", ("occupancy", "association")),
+                              ("reward", ("sinr", "li2019", "fork"))):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
         if self.start_cells is not None and len(self.start_cells) != self.n_uavs:
             raise ValueError(f"start_cells has {len(self.start_cells)} cells for {self.n_uavs} UAVs")
 
     @property
     def n_users(self) -> int:
         return self.n_uavs * self.users_per_group
+
+    @classmethod
+    def preset(cls, name: str, **overrides: object) -> CoverageConfig:
+        """A named environment (:data:`PRESETS`) with ``overrides`` on top."""
+        if name not in PRESETS:
+            raise ValueError(f"unknown coverage preset {name!r}; choose from {', '.join(PRESETS)}")
+        return replace(cls(**PRESETS[name]), **overrides)
 
     def starts(self) -> np.ndarray:
         """UAV start cells, shape (n_uavs, 2): the given ones, else spread over the quarter points."""
@@ -93,6 +128,17 @@ class CoverageConfig:
         rng = np.random.default_rng(0)  # more UAVs than quarter points: fixed extra cells
         extra = rng.integers(q, h, size=(self.n_uavs - 4, 2))
         return np.concatenate([np.array(quarter), extra]).astype(np.int64)
+
+
+PRESETS: dict[str, dict] = {
+    "li2019": {"uav_step_cells": 2, "freeze_cells": 4.0, "handover_steps": 3, "integer_users": True,
+               "mobility": "li2019", "observation": "association", "reward": "li2019", "planar_distance": True},
+    "dissertation": {},
+}
+"""``li2019``: the original code's environment (Li et al. 2019, github.com/ruihuili/DRL_UAV_CellularNet; every
+difference from the dissertation's text is one field above, docs/coverage-li2019.md quotes the code);
+``dissertation``: the dissertation's text read literally (1-cell moves, best-link association, 3-D distance, a
+fresh user trace per episode, two occupancy grids, reward = mean SINR in dB)."""
 
 
 # --- channel ---------------------------------------------------------------------------------------
@@ -114,6 +160,22 @@ def link_distance_m(uavs: np.ndarray, users: np.ndarray, cfg: CoverageConfig) ->
     if not cfg.planar_distance:
         squared = squared + cfg.uav_height_m ** 2
     return np.sqrt(squared)
+
+
+def sinr_matrix_db(uavs: np.ndarray, user_cells: np.ndarray, cfg: CoverageConfig,
+                   shadowing_db: np.ndarray | float = 0.0) -> np.ndarray:
+    """Downlink SINR (..., n_users, n_uavs) in dB of every user from every UAV (channel.py:237-269).
+
+    The per-link math of ``sim.sinr_db`` without its max: all other UAVs interfere (reuse 1),
+    shadowing (n_users, n_uavs) is subtracted from the gain. For the original's channel use
+    ``CoverageConfig(planar_distance=True)`` (its distance drops the height, channel.py:220-226);
+    the other defaults are its constants.
+    """
+    distance = link_distance_m(uavs, np.asarray(user_cells, dtype=np.float64), cfg)
+    gain_db = cfg.antenna_gain_db - path_loss_db(distance, cfg.path_loss_a_db, cfg.path_loss_b_db)
+    received_mw = 10.0 ** ((cfg.tx_power_dbm + gain_db - shadowing_db) / 10.0)
+    interference_mw = received_mw.sum(-1, keepdims=True) - received_mw
+    return 10.0 * np.log10(received_mw / (10.0 ** (cfg.noise_dbm / 10.0) + interference_mw))
 
 
 def sinr_db(uavs: np.ndarray, users: np.ndarray, cfg: CoverageConfig,
@@ -220,66 +282,129 @@ def apply_moves(uavs: np.ndarray, moves: np.ndarray, cfg: CoverageConfig) -> np.
     return new
 
 
-def greedy_moves(uavs: np.ndarray, next_users: np.ndarray, cfg: CoverageConfig,
-                 formation: bool = False) -> np.ndarray:
-    """The greedy baseline (dissertation §5.4): the move with the best next-step mean SINR.
+def move_uavs(uavs: np.ndarray, moves: np.ndarray, cfg: CoverageConfig) -> np.ndarray:
+    """The configured move rule: Li et al.'s freeze (``freeze_cells``) or the target-separation rule."""
+    if cfg.freeze_cells is None:
+        return apply_moves(uavs, moves, cfg)
+    return li2019_moves(uavs, moves, cfg.grid_size, cfg.uav_step_cells, cfg.freeze_cells)
 
-    Scores all 5**n joint moves against where the users will be after the step,
-    on the mean channel (no shadowing). Staying is one of the candidates, so the
-    choice is never worse than staying on that channel. ``formation`` reads §5.4's
-    "moves all UAVs in the direction which maximizes the mean SINR" literally:
-    one direction for every UAV (5 candidates).
-    """
-    if formation:
-        moves = np.repeat(np.arange(5)[:, None], cfg.n_uavs, axis=1)
-    else:
-        moves = decode_joint_action(np.arange(5 ** cfg.n_uavs), cfg.n_uavs)
-    scores = sinr_db(apply_moves(uavs, moves, cfg), next_users, cfg).mean(-1)
+
+def oracle_moves(uavs: np.ndarray, next_users: np.ndarray, cfg: CoverageConfig) -> np.ndarray:
+    """The oracle: of all 5**n joint moves, the one with the best mean SINR at the users' TRUE next positions
+    (on the mean channel, best-link association). It sees the future, so it is an upper reference, not a
+    baseline; staying is a candidate, so it is never worse than staying on that channel."""
+    moves = decode_joint_action(np.arange(5 ** cfg.n_uavs), cfg.n_uavs)
+    scores = sinr_db(move_uavs(uavs, moves, cfg), next_users, cfg).mean(-1)
     return moves[int(np.argmax(scores))]
 
 
 class CoverageSim:
-    """One episode at a time: UAV cells, the user trace, and the SINR of every user."""
+    """One episode at a time: UAV cells, the users (a trace or Li et al.'s running generator), the association,
+    and the SINR every user reports."""
 
     def __init__(self, cfg: CoverageConfig) -> None:
         self.cfg = cfg
         self.uavs = cfg.starts()
-        self.trace = np.zeros((cfg.episode_steps + 1, cfg.n_users, 2))
+        self.trace: np.ndarray | None = None
+        self.mobility = None
+        """Li et al.'s generator (``mobility="li2019"``), made at the first reset and kept across episodes."""
         self.t = 0
-        self._rng = np.random.default_rng()
+        self._rng = self._virtual_rng = np.random.default_rng()
+        self._positions = self._upcoming = np.zeros((cfg.n_users, 2))
+        self.serving = np.zeros(cfg.n_users, dtype=np.int64)
+        self.reported = np.zeros(cfg.n_users)
+        self.new_outages = 0
+        self._handover = None
 
-    def reset(self, rng: np.random.Generator, trace: np.ndarray | None = None) -> None:
-        """Start an episode; ``trace`` (steps+1, users, 2) fixes the users' movement (a test trace)."""
+    def reset(self, rng: np.random.Generator, trace: np.ndarray | None = None, restart: bool = False) -> None:
+        """Start an episode; ``trace`` (steps+1, users, 2) fixes the users' movement (a test trace); ``restart``
+        makes Li et al.'s generator anew from ``rng`` (a seeded reset), else it runs on from the last episode."""
+        cfg = self.cfg
         self._rng = rng
-        self.uavs = self.cfg.starts()
-        self.trace = rpgm_trace(self.cfg, rng, self.cfg.episode_steps + 1) if trace is None else trace
+        self._virtual_rng = np.random.default_rng(rng.integers(2**63))  # baselines' look-ahead shadowing
+        self.uavs = cfg.starts()
         self.t = 0
+        self.trace = trace
+        if trace is None and cfg.mobility == "li2019":
+            if self.mobility is None or restart:
+                self.mobility = Li2019Mobility(rng, (cfg.users_per_group,) * cfg.n_uavs, cfg.grid_size,
+                                               cfg.group_speed, cfg.aggregation)
+            self._positions, self._upcoming = self.mobility.next(), self.mobility.next()
+        elif trace is None:
+            self.trace = rpgm_trace(cfg, rng, cfg.episode_steps + 1)
+        matrix = self.sinr_matrix(self.uavs, self.users)
+        self._handover = Handover(cfg.handover_steps, 1.0, cfg.outage_sinr_db) if cfg.handover_steps else None
+        self.reported = self._handover.reset(matrix) if self._handover else matrix.max(-1)
+        self.serving = self._handover.current_bs if self._handover else matrix.argmax(-1)
+        self._in_outage = self.reported <= cfg.outage_sinr_db
+        self.new_outages = 0
+
+    def _cells(self, positions: np.ndarray) -> np.ndarray:
+        if not self.cfg.integer_users:
+            return positions
+        return cells(positions, self.cfg.grid_size).astype(np.float64)
 
     @property
     def users(self) -> np.ndarray:
-        return self.trace[self.t]
+        """Where the users are now (cells; integers where ``integer_users``)."""
+        return self._cells(self.trace[self.t] if self.trace is not None else self._positions)
 
     @property
     def next_users(self) -> np.ndarray:
-        """Where the users will be after this step (the greedy planner's one-step lookahead)."""
-        return self.trace[min(self.t + 1, len(self.trace) - 1)]
+        """Where the users will be after this step (the baselines' one-step look-ahead)."""
+        if self.trace is None:
+            return self._cells(self._upcoming)
+        return self._cells(self.trace[min(self.t + 1, len(self.trace) - 1)])
 
     def step(self, moves: np.ndarray) -> np.ndarray:
-        """Move the UAVs and the users one step; returns every user's SINR in dB."""
-        self.uavs = apply_moves(self.uavs, np.asarray(moves), self.cfg)
+        """Move the UAVs and the users one step; returns every user's reported SINR in dB."""
+        self.uavs = move_uavs(self.uavs, np.asarray(moves), self.cfg)
         self.t += 1
+        if self.trace is None:
+            self._positions, self._upcoming = self._upcoming, self.mobility.next()
         return self.sinr()
 
-    def sinr(self) -> np.ndarray:
-        shadow = self._rng.normal(0.0, self.cfg.shadowing_std_db, (self.cfg.n_users, self.cfg.n_uavs)) \
-            if self.cfg.shadowing_std_db > 0 else 0.0
-        return sinr_db(self.uavs, self.users, self.cfg, shadow)
+    def shadowing(self, rng: np.random.Generator | None = None) -> np.ndarray | float:
+        """Log-normal shadow fading per link, drawn afresh (Li et al. channel.py: i.i.d. per link per step)."""
+        if self.cfg.shadowing_std_db <= 0:
+            return 0.0
+        return (rng or self._rng).normal(0.0, self.cfg.shadowing_std_db, (self.cfg.n_users, self.cfg.n_uavs))
 
-    def occupancy(self) -> np.ndarray:
-        """The state: two occupancy grids (UAVs, users), shape (2, N, N), 1 where occupied."""
+    def sinr_matrix(self, uavs: np.ndarray, users: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+        return sinr_matrix_db(uavs, users, self.cfg, self.shadowing(rng))
+
+    def sinr(self) -> np.ndarray:
+        """Every user's SINR this step from its serving UAV (after the association step), and new outages."""
+        matrix = self.sinr_matrix(self.uavs, self.users)
+        if self._handover is not None:
+            self.reported, self.new_outages = self._handover.update(matrix)
+            self.serving = self._handover.current_bs
+        else:
+            self.reported, self.serving = matrix.max(-1), matrix.argmax(-1)
+            out = self.reported <= self.cfg.outage_sinr_db
+            self.new_outages = int((out & ~self._in_outage).sum())
+            self._in_outage = out
+        return self.reported
+
+    def lookahead_sinr(self) -> np.ndarray:
+        """The users' reported SINR at their next positions with every UAV staying: the original gradient
+        baseline's virtual step (a copy of the env stepped with "all stay", its own shadowing draw)."""
+        matrix = self.sinr_matrix(self.uavs, self.next_users, self._virtual_rng)
+        if self._handover is None:
+            return matrix.max(-1)
+        import copy
+
+        return copy.deepcopy(self._handover).update(matrix)[0]
+
+    def observation(self) -> np.ndarray:
+        """The state: ``occupancy`` (2, N, N) or ``association`` (n_uavs + 1, N, N) (see CoverageConfig)."""
         n = self.cfg.grid_size
+        cells = np.clip(np.rint(self.users).astype(np.int64), 0, n - 1)
+        if self.cfg.observation == "association":
+            maps = np.zeros((self.cfg.n_uavs, n, n), dtype=np.float32)
+            np.add.at(maps, (self.serving, cells[:, 0], cells[:, 1]), 1.0)
+            return observation(self.uavs, maps, n)
         grids = np.zeros((2, n, n), dtype=np.float32)
         grids[0, self.uavs[:, 0], self.uavs[:, 1]] = 1.0
-        cells = np.clip(np.rint(self.users).astype(np.int64), 0, n - 1)
         grids[1, cells[:, 0], cells[:, 1]] = 1.0
         return grids

@@ -133,6 +133,7 @@ JSON_SCHEMAS: dict[str, dict] = {
             "sinr_db": {**_vec, "description": "every user's downlink SINR, dB"},
             "mean_sinr_db": {"type": "number"},
             "outages": {"type": "integer", "description": "users at or below the outage SINR"},
+            "new_outages": {"type": "integer", "description": "users who entered outage this step"},
             "reward": {"type": "number"},
         },
         "required": ["episode", "step", "uav_cells", "user_cells", "sinr_db", "mean_sinr_db", "outages"],
