@@ -304,3 +304,24 @@ def test_coverage_recording_interrupted_by_ctrl_c_is_complete(tmp_path):
     events = [m.json() for m in FlightLogReader(path).messages(["/episode"])]
     assert [e["event"] for e in events] == ["start", "end"] * (len(events) // 2)  # every episode closed
     assert events[-1]["outcome"] in ("interrupted", "timeout")
+
+
+def test_a2c_learns_to_cover_a_small_li2019_arena(tmp_path):
+    """On the env itself, not only CartPole: a short A2C run on a small arena of the original's environment, flown
+    on the test protocol, beats a random pilot by 3 dB of median SINR, and its last checkpoint beats its first."""
+    from eval.coverage import evaluate
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # the run is then the same on any machine
+    try:
+        run = a2c.train(RLConfig(algo="a2c", output=str(tmp_path / "a2c"), preset="li2019", episodes=60, workers=4,
+                                 update_every=10, lr=1e-3, checkpoints=4, seed=0,
+                                 env_options={"grid_size": 24, "users_per_group": 3, "episode_steps": 40}),
+                        progress=False)
+        metrics = evaluate([run], baselines=("random",), baseline_runs=3, warmup=20, steps=100)
+    finally:
+        torch.set_num_threads(threads)
+    rows = {r["algorithm"]: r for r in metrics["table"]}
+    assert rows["a2c"]["median_sinr_db"] >= rows["random"]["median_sinr_db"] + 3.0
+    per_checkpoint = np.array(metrics["series"]["a2c"]["test_mean_sinr"]).reshape(4, 100).mean(1)
+    assert per_checkpoint[-1] > per_checkpoint[0] + 1.0
