@@ -38,8 +38,10 @@ install: $(BIN)/python system-packages
 demo: install
 	$(BIN)/mghdata demo --overwrite
 
+# Two test processes per two cores (one torch thread each, see tests/conftest.py): the suite has real-time waits
+# (SITL, the Tello in its namespace) that the other process fills; one module stays on one process.
 test: install
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto --dist loadfile
 
 test-slow: install
 	$(BIN)/python -m pytest -m slow

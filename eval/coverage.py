@@ -31,8 +31,9 @@ from mghdata.errors import BadArgumentError, BadInputError
 from mghdata.outputs import check_output, staged_output
 from train.discrete import DiscretePolicy, checkpoints_of, coverage_settings
 
-SINR_GRID = np.linspace(-30, 70, 401)
-"""dB values where CDFs are sampled (so seeds can be averaged point by point)."""
+SINR_GRID = np.linspace(-30, 120, 601)
+"""dB values where CDFs are sampled (so seeds can be averaged point by point); up to 120 dB, as a user in its
+UAV's own cell has no path loss in the original's channel (about +107 dB)."""
 
 
 def _summary(sinr: np.ndarray, outage_db: float) -> dict:
@@ -167,10 +168,10 @@ def conclusion(metrics: dict) -> str:
                             f"({rows[name]['median_sinr_db']:.2f} dB)")
         if "static" in rows and "oracle" in rows:
             span = rows["oracle"]["median_sinr_db"] - rows["static"]["median_sinr_db"]
-            if span > 0:
-                closed = (best["median_sinr_db"] - rows["static"]["median_sinr_db"]) / span
-                said.append(f"closing {100 * closed:.0f} % of the gap from static to the oracle "
-                            f"({rows['oracle']['median_sinr_db']:.2f} dB, which sees the users' next positions)")
+            closed = (best["median_sinr_db"] - rows["static"]["median_sinr_db"]) / span if span > 0 else 0.0
+            oracle = f"the oracle ({rows['oracle']['median_sinr_db']:.2f} dB, which sees the users' next positions)"
+            said.append(f"closing {100 * closed:.0f} % of the gap from static to {oracle}" if closed > 0 else
+                        f"none of the gap from static to {oracle} is closed")
     elif "gradient" in rows:
         g = rows["gradient"]
         said.append(f"The gradient baseline (the paper's greedy) reaches {g['median_sinr_db']:.2f} dB median SINR "
