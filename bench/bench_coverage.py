@@ -3,9 +3,10 @@
 Parts:
   env    Coverage-v0 steps per second: one env, and gymnasium's Sync/Async vector envs of 16.
   study  Train A2C, A3C and ADQN for --episodes (default 1000 x 200 steps, Table 5.1 settings) with
-         --seeds seeds each, then `eval coverage` with the greedy baselines; prints median SINR,
-         outage at 0 dB, gain over greedy and training time per algorithm
-         (dissertation: greedy -3.00, A3C 2.15, A2C 4.40, ADQN 6.63 dB; outage greedy 80 %, ADQN 18 %).
+         --seeds seeds each, then `eval coverage` with the baselines (gradient, oracle, static, random) on
+         the test protocol; prints median SINR, outage at 0 dB, gain over gradient (the paper's greedy) and
+         training time per algorithm (dissertation: greedy -3.00, A3C 2.15, A2C 4.40, ADQN 6.63 dB; outage
+         greedy 80 %, ADQN 18 %).
 
 Usage: python bench/bench_coverage.py [--part env|study|all] [--seeds 3] [--episodes 1000] [--out runs/bench-coverage]
 """
@@ -25,7 +26,7 @@ from _common import report
 from eval.coverage import eval_coverage
 from train.discrete import RLConfig
 
-PAPER_MEDIANS = {"greedy": -3.00, "a3c": 2.15, "a2c": 4.40, "adqn": 6.63}
+PAPER_MEDIANS = {"gradient": -3.00, "a3c": 2.15, "a2c": 4.40, "adqn": 6.63}
 
 
 def env_speed(steps: int) -> list[dict]:
@@ -69,7 +70,7 @@ def study(seeds: int, episodes: int, out: Path, algos: list[str], backend: str) 
                      "median_sinr_db": f"{r['median_sinr_db']:.2f} ± {r['median_sinr_db_std']:.2f}",
                      "paper_median_db": PAPER_MEDIANS.get(r["algorithm"], "-"),
                      "mean_sinr_db": round(r["mean_sinr_db"], 2), "outage_0db": f"{r['outage_share']:.0%}",
-                     "gain_over_greedy_db": round(r["median_gain_over_greedy_db"], 2),
+                     "gain_over_gradient_db": round(r["median_gain_over_gradient_db"], 2),
                      "train_min": f"{r['train_time_s'] / 60:.1f} ± {r['train_time_s_std'] / 60:.1f}"
                      if "train_time_s" in r else "-",
                      "params_M": f"{r['model_parameters'] / 1e6:.2f} / {r['training_parameters'] / 1e6:.1f}"
