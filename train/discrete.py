@@ -21,8 +21,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from mghdata.coverage.env import DEFAULT_PRESET, REWARDS
-from mghdata.coverage.sim import PRESETS
+from mghdata.coverage.env import DEFAULT_PRESET
+from mghdata.coverage.sim import PRESETS, REWARDS
 from mghdata.errors import BadArgumentError, BadInputError
 from mghdata.schema import (
     Device,

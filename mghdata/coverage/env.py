@@ -33,7 +33,6 @@ from mghdata.coverage.sim import (
     rpgm_trace,
 )
 
-REWARDS = ("sinr", "li2019", "fork")
 DEFAULT_PRESET = "li2019"
 
 

@@ -14,12 +14,17 @@ baseline) can look one step ahead and a test trace is one fixed array.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
 
 from mghdata.coverage.li2019 import Handover, Li2019Mobility, cells, li2019_moves, observation
+
+REWARDS = ("sinr", "li2019", "fork")
+MOBILITIES = ("episode", "li2019")
+OBSERVATIONS = ("occupancy", "association")
 
 MOVES = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]])
 """Per-UAV moves: stay, +x (east), -x (west), +y (north), -y (south)."""
@@ -83,14 +88,14 @@ class CoverageConfig:
     step."""
     integer_users: bool = False
     """Li et al. mobile_env.py: RPGM positions truncated to integer cells (``.astype(int)``)."""
-    mobility: Literal["episode", "li2019"] = "episode"
+    mobility: Literal[MOBILITIES] = "episode"
     """``episode``: a fresh RPGM trace per reset (aggregate/de-aggregate period); ``li2019``: the original generator
     (200 aggregating steps, then 100 de-aggregating / 10 aggregating), one per env, warmed up once, continuing
     across resets (:class:`mghdata.coverage.li2019.Li2019Mobility`)."""
-    observation: Literal["occupancy", "association"] = "occupancy"
+    observation: Literal[OBSERVATIONS] = "occupancy"
     """``occupancy``: UAV and user grids (2, N, N), 1 where occupied; ``association``: Li et al.'s UAV counts and one
     map per UAV of the users it serves (n_uavs + 1, N, N), counts."""
-    reward: Literal["sinr", "li2019", "fork"] = "sinr"
+    reward: Literal[REWARDS] = "sinr"
     """``sinr``: mean user SINR in dB (dissertation eq. 5.1); ``li2019``: max(meanSINR/20 - newOutages/users, -1)
     (Li et al. mobile_env.py); ``fork``: max(meanSINR/40, -1) (the dissertation's fork of the original)."""
 
@@ -99,8 +104,7 @@ class CoverageConfig:
             raise ValueError("need at least one UAV and one user per group")
         if self.grid_size < 4:
             raise ValueError("grid_size must be at least 4 cells")
-        for name, allowed in (("mobility", ("episode", "li2019")), ("observation", ("occupancy", "association")),
-                              ("reward", ("sinr", "li2019", "fork"))):
+        for name, allowed in (("mobility", MOBILITIES), ("observation", OBSERVATIONS), ("reward", REWARDS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
         if self.start_cells is not None and len(self.start_cells) != self.n_uavs:
@@ -314,7 +318,8 @@ class CoverageSim:
         self.serving = np.zeros(cfg.n_users, dtype=np.int64)
         self.reported = np.zeros(cfg.n_users)
         self.new_outages = 0
-        self._handover = None
+        self._in_outage = np.zeros(cfg.n_users, dtype=bool)
+        self._handover: Handover | None = None
 
     def reset(self, rng: np.random.Generator, trace: np.ndarray | None = None, restart: bool = False) -> None:
         """Start an episode; ``trace`` (steps+1, users, 2) fixes the users' movement (a test trace); ``restart``
@@ -392,8 +397,6 @@ class CoverageSim:
         matrix = self.sinr_matrix(self.uavs, self.next_users, self._virtual_rng)
         if self._handover is None:
             return matrix.max(-1)
-        import copy
-
         return copy.deepcopy(self._handover).update(matrix)[0]
 
     def observation(self) -> np.ndarray:
