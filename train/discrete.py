@@ -11,6 +11,7 @@ sanity check).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -83,6 +84,9 @@ class RLConfig:
     factored: bool = False
     """Coverage: predict per-UAV move logits / Q terms and sum them into the joint ones (5n outputs instead
     of 5**n; not in the dissertation, which uses one output per joint action)."""
+    encoder: Literal["mlp", "groups"] = "mlp"
+    """Coverage: ``mlp`` (Table 5.1's MLPs on the flat state) or ``groups`` (per-UAV features of Li et al.'s state,
+    one head shared by the UAVs, :mod:`train.coverage_encoder`; not in the dissertation; implies --factored)."""
     entropy_coef: NonNegativeFloat = 0.01
     """Entropy bonus of the actor-critics (not in Table 5.1; OpenAI baselines' A2C default)."""
     target_update: PositiveInt = 1000
@@ -109,8 +113,11 @@ class RLConfig:
         check_config(self)
         if self.ray_address:
             self.backend = "ray"
+        if self.encoder == "groups":
+            self.factored = True
         if self.factored and self.env != "coverage":
-            raise BadArgumentError("--factored needs the coverage env (its actions are the UAVs' joint moves)")
+            raise BadArgumentError(f"--{'encoder groups' if self.encoder == 'groups' else 'factored'} needs the "
+                                   "coverage env (its actions are the UAVs' joint moves)")
         if self.device == "auto":
             self.device = "cpu"
         if self.device == "cuda" and self.algo in ASYNC_ALGOS:
@@ -167,60 +174,103 @@ def env_dims(env: gym.Env) -> tuple[int, int]:
 
 # --- networks --------------------------------------------------------------------------------------
 
-class FactoredJointHead(nn.Module):
-    """Joint-action outputs as a sum of per-agent terms: ``out[a] = sum_i h_i[digit_i(a)]``.
+class JointSum(nn.Module):
+    """Per-agent terms (B, n*k) -> joint-action ones (B, k**n): ``out[a] = sum_i h_i[digit_i(a)]``.
 
     For n agents with k moves each (the coverage env's 5**n joint actions, agent i
-    being base-k digit i), the layer predicts n*k numbers instead of k**n. As logits
-    this is a product of independent per-UAV categoricals; as Q values an additive
-    (VDN-style) decomposition whose argmax is each agent's own argmax.
+    being base-k digit i). As logits this is a product of independent per-UAV
+    categoricals; as Q values an additive (VDN-style) decomposition whose argmax is
+    each agent's own argmax.
     """
 
-    def __init__(self, n_in: int, n_agents: int, n_moves: int) -> None:
+    def __init__(self, n_agents: int, n_moves: int) -> None:
         super().__init__()
-        self.linear = nn.Linear(n_in, n_agents * n_moves)
         joint = torch.arange(n_moves ** n_agents)
         digits = (joint[:, None] // n_moves ** torch.arange(n_agents)) % n_moves
         combine = torch.zeros(len(joint), n_agents * n_moves)
         combine[joint[:, None], torch.arange(n_agents) * n_moves + digits] = 1.0
         self.register_buffer("combine", combine, persistent=False)
 
+    def forward(self, terms: torch.Tensor) -> torch.Tensor:
+        return terms @ self.combine.T
+
+
+class FactoredJointHead(nn.Module):
+    """A linear layer to n*k per-agent terms summed into the k**n joint outputs (:class:`JointSum`)."""
+
+    def __init__(self, n_in: int, n_agents: int, n_moves: int) -> None:
+        super().__init__()
+        self.linear = nn.Linear(n_in, n_agents * n_moves)
+        self.joint = JointSum(n_agents, n_moves)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.linear(x) @ self.combine.T
+        return self.joint(self.linear(x))
+
+
+def agent_moves(n_actions: int, factors: int) -> int:
+    """Moves per agent of a joint action space of ``factors`` agents."""
+    n_moves = round(n_actions ** (1 / factors))
+    if n_moves ** factors != n_actions:
+        raise BadArgumentError(f"{n_actions} actions are not {factors} agents' joint moves")
+    return n_moves
 
 
 def output_layer(n_in: int, n_out: int, factors: int | None) -> nn.Module:
     """A linear layer to ``n_out`` actions, or the factored joint head of ``factors`` agents."""
     if not factors:
         return nn.Linear(n_in, n_out)
-    n_moves = round(n_out ** (1 / factors))
-    if n_moves ** factors != n_out:
-        raise BadArgumentError(f"{n_out} actions are not {factors} agents' joint moves")
-    return FactoredJointHead(n_in, factors, n_moves)
+    return FactoredJointHead(n_in, factors, agent_moves(n_out, factors))
+
+
+def group_networks(n_obs: int, n_actions: int, hidden: tuple[int, ...], n_uavs: int) -> tuple[nn.Module, nn.Module]:
+    """``--encoder groups``: a joint-action head (one MLP shared by the UAV slots, its terms summed) and a
+    state-value MLP, both on :class:`~train.coverage_encoder.GroupFeatures` of the association state."""
+    from train.coverage_encoder import GroupFeatures, PerUAV, group_feature_size
+
+    grid = math.isqrt(n_obs // (n_uavs + 1))
+    if (n_uavs + 1) * grid * grid != n_obs:
+        raise BadArgumentError(f"--encoder groups needs Li et al.'s state of {n_uavs + 1} square grids "
+                               f"(--preset li2019); got {n_obs} numbers")
+    size, n_moves = group_feature_size(n_uavs), agent_moves(n_actions, n_uavs)
+    per_uav = nn.Sequential(*mlp(size, n_moves, hidden)[1:])  # no Flatten: the slots stay apart
+    joint = nn.Sequential(GroupFeatures(n_uavs, grid), PerUAV(per_uav), JointSum(n_uavs, n_moves))
+    value = nn.Sequential(GroupFeatures(n_uavs, grid), mlp(n_uavs * size, 1, hidden))
+    return joint, value
 
 
 class ActorCritic(nn.Module):
-    """Separate actor (action logits) and critic (state value) MLPs, as §5.2 (no shared trunk)."""
+    """Separate actor (action logits) and critic (state value) networks, as §5.2 (no shared trunk): 2x100 MLPs on
+    the flat state, or ``encoder="groups"``'s (:func:`group_networks`, ``factors`` = the UAVs)."""
 
     kind = "actor_critic"
 
-    def __init__(self, n_obs: int, n_actions: int, hidden: tuple[int, ...], factors: int | None = None) -> None:
+    def __init__(self, n_obs: int, n_actions: int, hidden: tuple[int, ...], factors: int | None = None,
+                 encoder: str = "mlp") -> None:
         super().__init__()
-        self.actor = mlp(n_obs, n_actions, hidden, output_layer(hidden[-1] if hidden else n_obs, n_actions, factors))
-        self.critic = mlp(n_obs, 1, hidden)
+        if encoder == "groups":
+            self.actor, self.critic = group_networks(n_obs, n_actions, hidden, factors)
+        else:
+            self.actor = mlp(n_obs, n_actions, hidden, output_layer(hidden[-1] if hidden else n_obs, n_actions,
+                                                                    factors))
+            self.critic = mlp(n_obs, 1, hidden)
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return self.actor(obs), self.critic(obs).squeeze(-1)
 
 
 class QNetwork(nn.Module):
-    """One MLP from observation to a Q value per action."""
+    """A network from observation to a Q value per action (an MLP, or ``encoder="groups"``'s summed per-UAV
+    terms)."""
 
     kind = "q"
 
-    def __init__(self, n_obs: int, n_actions: int, hidden: tuple[int, ...], factors: int | None = None) -> None:
+    def __init__(self, n_obs: int, n_actions: int, hidden: tuple[int, ...], factors: int | None = None,
+                 encoder: str = "mlp") -> None:
         super().__init__()
-        self.q = mlp(n_obs, n_actions, hidden, output_layer(hidden[-1] if hidden else n_obs, n_actions, factors))
+        if encoder == "groups":
+            self.q = group_networks(n_obs, n_actions, hidden, factors)[0]
+        else:
+            self.q = mlp(n_obs, n_actions, hidden, output_layer(hidden[-1] if hidden else n_obs, n_actions, factors))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.q(obs)
@@ -228,7 +278,7 @@ class QNetwork(nn.Module):
 
 def build_model(cfg: RLConfig, n_obs: int, n_actions: int) -> nn.Module:
     cls = QNetwork if cfg.algo == "adqn" else ActorCritic
-    return cls(n_obs, n_actions, cfg.hidden, cfg.uavs if cfg.factored else None)
+    return cls(n_obs, n_actions, cfg.hidden, cfg.uavs if cfg.factored else None, cfg.encoder)
 
 
 def sample_actions(logits: torch.Tensor, rng: np.random.Generator) -> np.ndarray:
@@ -346,7 +396,7 @@ def save_checkpoint(path: Path, model: nn.Module, cfg: RLConfig, n_obs: int, n_a
         "format_version": FORMAT_VERSION, "algo": cfg.algo, "kind": model.kind, "n_obs": n_obs,
         "n_actions": n_actions, "hidden": list(cfg.hidden), "episode": episode, "env": cfg.env,
         "uavs": cfg.uavs, "preset": cfg.preset, "reward": cfg.reward, "env_options": cfg.env_options,
-        "factors": cfg.uavs if cfg.factored else None})
+        "factors": cfg.uavs if cfg.factored else None, "encoder": cfg.encoder})
 
 
 def checkpoints_of(run: str | Path) -> list[Path]:
@@ -383,7 +433,7 @@ class DiscretePolicy:
         meta = load_sidecar(path, WHAT, kinds=tuple(MODELS), format_version=FORMAT_VERSION)
         try:
             model = MODELS[meta["kind"]](int(meta["n_obs"]), int(meta["n_actions"]), tuple(meta["hidden"]),
-                                         meta.get("factors"))
+                                         meta.get("factors"), meta.get("encoder", "mlp"))
         except (KeyError, TypeError, ValueError, BadArgumentError):
             raise BadInputError(f"sidecar is damaged or not an mghdata {WHAT}", path.with_suffix(".json")) from None
         load_state(model, load_weights(path, "checkpoint"), path, "checkpoint")
