@@ -17,7 +17,7 @@ curves (eq. 5.2 moving average), training time (Figure 6.13) and parameter count
 from __future__ import annotations
 
 import json
-from dataclasses import asdict
+from dataclasses import asdict, fields
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +29,7 @@ from mghdata.coverage.log import BASELINE_PILOTS, baseline_pilot
 from mghdata.coverage.protocol import TEST_STEPS, TEST_TRACE_SEED, WARMUP_STEPS, fly_test, test_env
 from mghdata.errors import BadArgumentError, BadInputError
 from mghdata.outputs import check_output, staged_output
-from train.discrete import DiscretePolicy, checkpoints_of, coverage_settings
+from train.discrete import DiscretePolicy, RLConfig, checkpoints_of, coverage_settings
 
 SINR_GRID = np.linspace(-30, 120, 601)
 """dB values where CDFs are sampled (so seeds can be averaged point by point); up to 120 dB, as a user in its
@@ -57,7 +57,20 @@ def _run_meta(run: Path) -> dict:
         raise BadInputError("is not a coverage run (its config.yaml has env != coverage)", run)
     settings = coverage_settings(cfg)
     settings.pop("reward", None)  # what the learner was rewarded with does not change the test
-    return {"algo": cfg["algo"], "seed": cfg.get("seed"), "settings": settings, "summary": summary}
+    return {"algo": learner_label(cfg), "seed": cfg.get("seed"), "settings": settings, "summary": summary}
+
+
+TUNED = {"update_every": "update every {}", "lr": "lr {:g}", "entropy_coef": "entropy {:g}"}
+"""Learner settings a run's label names when they are not Table 5.1's."""
+
+
+def learner_label(cfg: dict) -> str:
+    """A run's row in the report: its algorithm, the network option when not Table 5.1's MLPs, and the settings of
+    :data:`TUNED` it changed (``a2c groups, update every 5``)."""
+    network = " groups" if cfg.get("encoder") == "groups" else " factored" if cfg.get("factored") else ""
+    defaults = {f.name: f.default for f in fields(RLConfig)}
+    changed = [text.format(cfg[key]) for key, text in TUNED.items() if key in cfg and cfg[key] != defaults[key]]
+    return ", ".join([f"{cfg['algo']}{network}", *changed])
 
 
 def _training_curve(run: Path) -> np.ndarray:
@@ -159,7 +172,8 @@ def conclusion(metrics: dict) -> str:
     said = []
     if learners:
         best = max(learners, key=lambda r: r["median_sinr_db"])
-        said.append(f"Best learner: {best['algorithm'].upper()} at "
+        algo, _, option = best["algorithm"].partition(" ")  # "a2c groups, lr 0.001" -> A2C (groups, lr 0.001)
+        said.append(f"Best learner: {algo.upper()}{f' ({option})' if option else ''} at "
                     f"{spread_text(best['median_sinr_db'], best['median_sinr_db_std'], best['seeds'])} dB median SINR")
         for name in ("gradient", "static", "random"):
             if name in rows:

@@ -104,3 +104,10 @@ class PerUAV(nn.Module):
 
     def forward(self, features: torch.Tensor) -> torch.Tensor:
         return self.net(features).flatten(1)
+
+
+class SumSlots(nn.Module):
+    """(B, n) per-slot values -> (B, 1) their sum."""
+
+    def forward(self, values: torch.Tensor) -> torch.Tensor:
+        return values.sum(-1, keepdim=True)

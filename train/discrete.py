@@ -223,18 +223,22 @@ def output_layer(n_in: int, n_out: int, factors: int | None) -> nn.Module:
 
 
 def group_networks(n_obs: int, n_actions: int, hidden: tuple[int, ...], n_uavs: int) -> tuple[nn.Module, nn.Module]:
-    """``--encoder groups``: a joint-action head (one MLP shared by the UAV slots, its terms summed) and a
-    state-value MLP, both on :class:`~train.coverage_encoder.GroupFeatures` of the association state."""
-    from train.coverage_encoder import GroupFeatures, PerUAV, group_feature_size
+    """``--encoder groups``: a joint-action head (one MLP shared by the UAV slots, its terms summed) and a state
+    value (one MLP shared by the slots, summed), both on :class:`~train.coverage_encoder.GroupFeatures` of the
+    association state."""
+    from train.coverage_encoder import GroupFeatures, PerUAV, SumSlots, group_feature_size
 
     grid = math.isqrt(n_obs // (n_uavs + 1))
     if (n_uavs + 1) * grid * grid != n_obs:
         raise BadArgumentError(f"--encoder groups needs Li et al.'s state of {n_uavs + 1} square grids "
                                f"(--preset li2019); got {n_obs} numbers")
     size, n_moves = group_feature_size(n_uavs), agent_moves(n_actions, n_uavs)
-    per_uav = nn.Sequential(*mlp(size, n_moves, hidden)[1:])  # no Flatten: the slots stay apart
-    joint = nn.Sequential(GroupFeatures(n_uavs, grid), PerUAV(per_uav), JointSum(n_uavs, n_moves))
-    value = nn.Sequential(GroupFeatures(n_uavs, grid), mlp(n_uavs * size, 1, hidden))
+    def per_uav(n_out: int) -> nn.Module:
+        return PerUAV(nn.Sequential(*mlp(size, n_out, hidden)[1:]))  # no Flatten: the slots stay apart
+
+    joint = nn.Sequential(GroupFeatures(n_uavs, grid), per_uav(n_moves), JointSum(n_uavs, n_moves))
+    # the value as a sum over UAV slots, as the reward is a sum over their users (mean SINR, new outages)
+    value = nn.Sequential(GroupFeatures(n_uavs, grid), per_uav(1), SumSlots())
     return joint, value
 
 
