@@ -102,3 +102,15 @@ def test_a2c_with_groups_learns_to_follow_the_users_on_a_small_arena(tmp_path):
     assert learner["median_sinr_db"] >= random["median_sinr_db"] + 3.0
     per_checkpoint = np.array(metrics["series"][learner["algorithm"]]["test_mean_sinr"]).reshape(4, 100).mean(1)
     assert per_checkpoint[-1] > per_checkpoint[0] + 2.0
+
+
+def test_dueling_q_terms_are_a_value_plus_mean_free_advantages():
+    model = QNetwork(5 * GRID * GRID, 5 ** 4, (16,), factors=4, encoder="groups", dueling=True)
+    obs = torch.as_tensor(CoverageEnv(preset="li2019", grid_size=GRID).reset(seed=0)[0])[None]
+    raw = model.q[1](model.q[0](obs)).reshape(4, 6)  # per slot: value, 5 advantages
+    terms = model.q[2](raw.reshape(1, -1)).reshape(4, 5)
+    torch.testing.assert_close(terms.mean(-1), raw[:, 0])  # the advantages average to zero
+    torch.testing.assert_close(terms - terms[:, :1], raw[:, 1:] - raw[:, 1:2])  # and order the moves
+    assert model(obs).shape == (1, 625)
+    with pytest.raises(BadArgumentError, match="dueling"):
+        RLConfig(algo="a2c", output="x", encoder="groups", dueling=True)

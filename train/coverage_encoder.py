@@ -111,3 +111,17 @@ class SumSlots(nn.Module):
 
     def forward(self, values: torch.Tensor) -> torch.Tensor:
         return values.sum(-1, keepdim=True)
+
+
+class Dueling(nn.Module):
+    """(B, n * (k + 1)) per-slot [value, k advantages] -> (B, n * k) Q terms ``v + a - mean(a)`` (Wang et al.
+    2016)."""
+
+    def __init__(self, n_slots: int) -> None:
+        super().__init__()
+        self.n = n_slots
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = x.reshape(len(x), self.n, -1)
+        advantage = x[..., 1:]
+        return (x[..., :1] + advantage - advantage.mean(-1, keepdim=True)).flatten(1)

@@ -87,6 +87,9 @@ class RLConfig:
     encoder: Literal["mlp", "groups"] = "mlp"
     """Coverage: ``mlp`` (Table 5.1's MLPs on the flat state) or ``groups`` (per-UAV features of Li et al.'s state,
     one head shared by the UAVs, :mod:`train.coverage_encoder`; not in the dissertation; implies --factored)."""
+    dueling: bool = False
+    """ADQN with ``--encoder groups``: each UAV's Q terms as a value plus mean-free advantages (Wang et al. 2016),
+    so the small gaps between one step's moves are learned apart from the large state value."""
     entropy_coef: NonNegativeFloat = 0.01
     """Entropy bonus of the actor-critics (not in Table 5.1; OpenAI baselines' A2C default)."""
     target_update: PositiveInt = 1000
@@ -115,6 +118,8 @@ class RLConfig:
             self.backend = "ray"
         if self.encoder == "groups":
             self.factored = True
+        if self.dueling and (self.algo != "adqn" or self.encoder != "groups"):
+            raise BadArgumentError("--dueling is for adqn with --encoder groups")
         if self.factored and self.env != "coverage":
             raise BadArgumentError(f"--{'encoder groups' if self.encoder == 'groups' else 'factored'} needs the "
                                    "coverage env (its actions are the UAVs' joint moves)")
@@ -222,21 +227,24 @@ def output_layer(n_in: int, n_out: int, factors: int | None) -> nn.Module:
     return FactoredJointHead(n_in, factors, agent_moves(n_out, factors))
 
 
-def group_networks(n_obs: int, n_actions: int, hidden: tuple[int, ...], n_uavs: int) -> tuple[nn.Module, nn.Module]:
-    """``--encoder groups``: a joint-action head (one MLP shared by the UAV slots, its terms summed) and a state
-    value (one MLP shared by the slots, summed), both on :class:`~train.coverage_encoder.GroupFeatures` of the
-    association state."""
-    from train.coverage_encoder import GroupFeatures, PerUAV, SumSlots, group_feature_size
+def group_networks(n_obs: int, n_actions: int, hidden: tuple[int, ...], n_uavs: int,
+                   dueling: bool = False) -> tuple[nn.Module, nn.Module]:
+    """``--encoder groups``: a joint-action head (one MLP shared by the UAV slots, its terms summed; ``dueling``:
+    each slot's terms a value plus mean-free advantages) and a state value (one MLP shared by the slots, summed),
+    both on :class:`~train.coverage_encoder.GroupFeatures` of the association state."""
+    from train.coverage_encoder import Dueling, GroupFeatures, PerUAV, SumSlots, group_feature_size
 
     grid = math.isqrt(n_obs // (n_uavs + 1))
     if (n_uavs + 1) * grid * grid != n_obs:
         raise BadArgumentError(f"--encoder groups needs Li et al.'s state of {n_uavs + 1} square grids "
                                f"(--preset li2019); got {n_obs} numbers")
     size, n_moves = group_feature_size(n_uavs), agent_moves(n_actions, n_uavs)
+
     def per_uav(n_out: int) -> nn.Module:
         return PerUAV(nn.Sequential(*mlp(size, n_out, hidden)[1:]))  # no Flatten: the slots stay apart
 
-    joint = nn.Sequential(GroupFeatures(n_uavs, grid), per_uav(n_moves), JointSum(n_uavs, n_moves))
+    terms = [per_uav(n_moves + 1), Dueling(n_uavs)] if dueling else [per_uav(n_moves)]
+    joint = nn.Sequential(GroupFeatures(n_uavs, grid), *terms, JointSum(n_uavs, n_moves))
     # the value as a sum over UAV slots, as the reward is a sum over their users (mean SINR, new outages)
     value = nn.Sequential(GroupFeatures(n_uavs, grid), per_uav(1), SumSlots())
     return joint, value
@@ -264,15 +272,15 @@ class ActorCritic(nn.Module):
 
 class QNetwork(nn.Module):
     """A network from observation to a Q value per action (an MLP, or ``encoder="groups"``'s summed per-UAV
-    terms)."""
+    terms, ``dueling`` or not)."""
 
     kind = "q"
 
     def __init__(self, n_obs: int, n_actions: int, hidden: tuple[int, ...], factors: int | None = None,
-                 encoder: str = "mlp") -> None:
+                 encoder: str = "mlp", dueling: bool = False) -> None:
         super().__init__()
         if encoder == "groups":
-            self.q = group_networks(n_obs, n_actions, hidden, factors)[0]
+            self.q = group_networks(n_obs, n_actions, hidden, factors, dueling)[0]
         else:
             self.q = mlp(n_obs, n_actions, hidden, output_layer(hidden[-1] if hidden else n_obs, n_actions, factors))
 
@@ -281,8 +289,10 @@ class QNetwork(nn.Module):
 
 
 def build_model(cfg: RLConfig, n_obs: int, n_actions: int) -> nn.Module:
-    cls = QNetwork if cfg.algo == "adqn" else ActorCritic
-    return cls(n_obs, n_actions, cfg.hidden, cfg.uavs if cfg.factored else None, cfg.encoder)
+    factors = cfg.uavs if cfg.factored else None
+    if cfg.algo == "adqn":
+        return QNetwork(n_obs, n_actions, cfg.hidden, factors, cfg.encoder, cfg.dueling)
+    return ActorCritic(n_obs, n_actions, cfg.hidden, factors, cfg.encoder)
 
 
 def sample_actions(logits: torch.Tensor, rng: np.random.Generator) -> np.ndarray:
@@ -400,7 +410,8 @@ def save_checkpoint(path: Path, model: nn.Module, cfg: RLConfig, n_obs: int, n_a
         "format_version": FORMAT_VERSION, "algo": cfg.algo, "kind": model.kind, "n_obs": n_obs,
         "n_actions": n_actions, "hidden": list(cfg.hidden), "episode": episode, "env": cfg.env,
         "uavs": cfg.uavs, "preset": cfg.preset, "reward": cfg.reward, "env_options": cfg.env_options,
-        "factors": cfg.uavs if cfg.factored else None, "encoder": cfg.encoder})
+        "factors": cfg.uavs if cfg.factored else None, "encoder": cfg.encoder,
+        "dueling": cfg.dueling})
 
 
 def checkpoints_of(run: str | Path) -> list[Path]:
@@ -436,8 +447,9 @@ class DiscretePolicy:
         path = checkpoints_of(path)[-1]
         meta = load_sidecar(path, WHAT, kinds=tuple(MODELS), format_version=FORMAT_VERSION)
         try:
+            dueling = {"dueling": bool(meta.get("dueling"))} if meta["kind"] == "q" else {}
             model = MODELS[meta["kind"]](int(meta["n_obs"]), int(meta["n_actions"]), tuple(meta["hidden"]),
-                                         meta.get("factors"), meta.get("encoder", "mlp"))
+                                         meta.get("factors"), meta.get("encoder", "mlp"), **dueling)
         except (KeyError, TypeError, ValueError, BadArgumentError):
             raise BadInputError(f"sidecar is damaged or not an mghdata {WHAT}", path.with_suffix(".json")) from None
         load_state(model, load_weights(path, "checkpoint"), path, "checkpoint")
