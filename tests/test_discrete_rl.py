@@ -251,12 +251,14 @@ def test_coverage_train_eval_record_end_to_end(tmp_path):
     assert done.returncode == 0, done.stderr
     metrics = json.loads((tmp_path / "report" / "metrics.json").read_text())
     rows = {row["algorithm"]: row for row in metrics["table"]}
-    assert list(rows) == ["a2c", "adqn", "gradient", "oracle", "static", "random"]
+    a2c, adqn, *baselines = rows  # learners are named by algorithm and the settings they changed
+    assert (a2c, adqn) == ("a2c, update every 20, lr 0.001", "adqn, update every 20, lr 0.001")
+    assert baselines == ["gradient", "oracle", "static", "random"]
     assert rows["oracle"]["mean_sinr_db"] > rows["static"]["mean_sinr_db"]  # the baseline does something
     assert metrics["environment"]["freeze_cells"] == 4  # the runs' preset (li2019, the default) flew the test
     page = (tmp_path / "report" / "report.html").read_text()
     assert "SINR of all users over the test episode" in page and "Best learner: " in page
-    assert len(metrics["series"]["a2c"]["test_mean_sinr"]) == 8 * 30  # each of the 8 checkpoints flew the test
+    assert len(metrics["series"][a2c]["test_mean_sinr"]) == 8 * 30  # each of the 8 checkpoints flew the test
     done = _cli("record", "--source", "coverage", "--pilot", f"policy:{tmp_path / 'adqn'}", "--test-trace",
                 "-o", str(tmp_path / "cov.mcap"), cwd=tmp_path)
     assert done.returncode == 0, done.stderr
@@ -321,7 +323,7 @@ def test_a2c_learns_to_cover_a_small_li2019_arena(tmp_path):
         metrics = evaluate([run], baselines=("random",), baseline_runs=3, warmup=20, steps=100)
     finally:
         torch.set_num_threads(threads)
-    rows = {r["algorithm"]: r for r in metrics["table"]}
-    assert rows["a2c"]["median_sinr_db"] >= rows["random"]["median_sinr_db"] + 3.0
-    per_checkpoint = np.array(metrics["series"]["a2c"]["test_mean_sinr"]).reshape(4, 100).mean(1)
+    learner, random = metrics["table"]
+    assert learner["median_sinr_db"] >= random["median_sinr_db"] + 3.0
+    per_checkpoint = np.array(metrics["series"][learner["algorithm"]]["test_mean_sinr"]).reshape(4, 100).mean(1)
     assert per_checkpoint[-1] > per_checkpoint[0] + 1.0
