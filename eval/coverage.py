@@ -30,6 +30,7 @@ from mghdata.coverage.protocol import TEST_STEPS, TEST_TRACE_SEED, WARMUP_STEPS,
 from mghdata.errors import BadArgumentError, BadInputError
 from mghdata.outputs import check_output, staged_output
 from train.discrete import DiscretePolicy, RLConfig, checkpoints_of, coverage_settings
+from train.progress import episode_progress
 
 SINR_GRID = np.linspace(-30, 120, 601)
 """dB values where CDFs are sampled (so seeds can be averaged point by point); up to 120 dB, as a user in its
@@ -79,9 +80,11 @@ def _training_curve(run: Path) -> np.ndarray:
 
 
 def evaluate(runs: list[Path], baselines: tuple[str, ...] = BASELINE_PILOTS, baseline_runs: int = 10,
-             settings: dict | None = None, warmup: int = WARMUP_STEPS, steps: int = TEST_STEPS) -> dict:
-    """Fly the test with every checkpoint of ``runs`` and the baselines; returns the metrics. ``settings``
-    (``CoverageEnv`` keywords, e.g. ``{"preset": "li2019"}``) are the runs' own when there are runs."""
+             settings: dict | None = None, warmup: int = WARMUP_STEPS, steps: int = TEST_STEPS,
+             progress: bool = True) -> dict:
+    """Fly the test with every checkpoint of ``runs`` and the baselines (a progress bar over the flights); returns
+    the metrics. ``settings`` (``CoverageEnv`` keywords, e.g. ``{"preset": "li2019"}``) are the runs' own when there
+    are runs."""
     unknown = sorted(set(baselines) - set(BASELINE_PILOTS))
     if unknown:
         raise BadArgumentError(f"unknown baselines {', '.join(unknown)}; choose from {', '.join(BASELINE_PILOTS)}")
@@ -95,21 +98,28 @@ def evaluate(runs: list[Path], baselines: tuple[str, ...] = BASELINE_PILOTS, bas
     env = test_env(settings or {}, warmup, steps)
     outage_db = env.cfg.outage_sinr_db
     groups: dict[str, dict] = {}
-    for run, meta in metas.items():
-        per_checkpoint = []
-        for i, checkpoint in enumerate(checkpoints_of(run)):
-            policy = DiscretePolicy.load(checkpoint, deterministic=True, seed=i)
-            per_checkpoint.append(fly_test(env, lambda obs, _env, p=policy: p(obs), int(meta["seed"] or 0), warmup))
-        group = groups.setdefault(meta["algo"], {"runs": []})
-        group["runs"].append({"run": str(run), "seed": meta["seed"], "final": per_checkpoint[-1],
-                              "over_checkpoints": np.concatenate(per_checkpoint), "curve": _training_curve(run),
-                              "wall_time_s": meta["summary"]["wall_time_s"],
-                              "model_parameters": meta["summary"].get("model_parameters"),
-                              "training_parameters": meta["summary"].get("training_parameters")})
-    for name in baselines:
-        seeds = range(1 if name == "static" else baseline_runs)  # static is deterministic but for shadowing
-        groups[name] = {"runs": [{"seed": s, "final": fly_test(env, baseline_pilot(name, s), s, warmup)}
-                                 for s in seeds]}
+    checkpoints = {run: checkpoints_of(run) for run in metas}
+    flights = sum(len(c) for c in checkpoints.values()) + sum(1 if b == "static" else baseline_runs for b in baselines)
+    with episode_progress(flights, "test flights", progress) as advance:
+        for run, meta in metas.items():
+            per_checkpoint = []
+            for i, checkpoint in enumerate(checkpoints[run]):
+                policy = DiscretePolicy.load(checkpoint, deterministic=True, seed=i)
+                per_checkpoint.append(fly_test(env, lambda obs, _env, p=policy: p(obs), int(meta["seed"] or 0),
+                                               warmup))
+                advance()
+            group = groups.setdefault(meta["algo"], {"runs": []})
+            group["runs"].append({"run": str(run), "seed": meta["seed"], "final": per_checkpoint[-1],
+                                  "over_checkpoints": np.concatenate(per_checkpoint), "curve": _training_curve(run),
+                                  "wall_time_s": meta["summary"]["wall_time_s"],
+                                  "model_parameters": meta["summary"].get("model_parameters"),
+                                  "training_parameters": meta["summary"].get("training_parameters")})
+        for name in baselines:
+            groups[name] = {"runs": []}
+            for seed in range(1 if name == "static" else baseline_runs):  # static is deterministic but for shadowing
+                groups[name]["runs"].append({"seed": seed, "final": fly_test(env, baseline_pilot(name, seed), seed,
+                                                                             warmup)})
+                advance()
     metrics = _aggregate(groups, outage_db, env)
     metrics.update(warmup_steps=warmup, test_steps=steps)
     return metrics
