@@ -82,28 +82,6 @@ def test_groups_encoder_needs_the_association_state():
         RLConfig(algo="a2c", output="x", env="CartPole-v1", encoder="groups")
 
 
-def test_a2c_with_groups_learns_to_follow_the_users_on_a_small_arena(tmp_path):
-    """The study's A2C setting on a small arena of the original's environment: its last checkpoint beats its
-    first by 2 dB of mean SINR on the test protocol, and a random pilot by 3 dB of median."""
-    from eval.coverage import evaluate
-    from train import a2c
-
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # the run is then the same on any machine
-    try:
-        run = a2c.train(RLConfig(algo="a2c", output=str(tmp_path / "a2c"), encoder="groups", episodes=400, workers=4,
-                                 update_every=2, lr=1e-3, entropy_coef=0.003, checkpoints=4, seed=0,
-                                 env_options={"grid_size": 30, "users_per_group": 3, "episode_steps": 50}),
-                        progress=False)
-        metrics = evaluate([run], baselines=("random",), baseline_runs=3, warmup=20, steps=100)
-    finally:
-        torch.set_num_threads(threads)
-    learner, random = metrics["table"]
-    assert learner["median_sinr_db"] >= random["median_sinr_db"] + 3.0
-    per_checkpoint = np.array(metrics["series"][learner["algorithm"]]["test_mean_sinr"]).reshape(4, 100).mean(1)
-    assert per_checkpoint[-1] > per_checkpoint[0] + 2.0
-
-
 def test_dueling_q_terms_are_a_value_plus_mean_free_advantages():
     model = QNetwork(5 * GRID * GRID, 5 ** 4, (16,), factors=4, encoder="groups", dueling=True)
     obs = torch.as_tensor(CoverageEnv(preset="li2019", grid_size=GRID).reset(seed=0)[0])[None]

@@ -308,22 +308,28 @@ def test_coverage_recording_interrupted_by_ctrl_c_is_complete(tmp_path):
     assert events[-1]["outcome"] in ("interrupted", "timeout")
 
 
-def test_a2c_learns_to_cover_a_small_li2019_arena(tmp_path):
+@pytest.mark.parametrize("settings, episodes, env_options, gain_db", [
+    ({"update_every": 10, "lr": 1e-3}, 60, {"grid_size": 24, "users_per_group": 3, "episode_steps": 40}, 1.0),
+    # the study's --encoder groups setting, on an arena big enough for the UAVs to follow their users
+    ({"encoder": "groups", "update_every": 2, "lr": 1e-3, "entropy_coef": 0.003}, 400,
+     {"grid_size": 30, "users_per_group": 3, "episode_steps": 50}, 2.0),
+], ids=["mlp", "groups"])
+def test_a2c_learns_to_cover_a_small_li2019_arena(tmp_path, settings, episodes, env_options, gain_db):
     """On the env itself, not only CartPole: a short A2C run on a small arena of the original's environment, flown
-    on the test protocol, beats a random pilot by 3 dB of median SINR, and its last checkpoint beats its first."""
+    on the test protocol, beats a random pilot by 3 dB of median SINR, and its last checkpoint beats its first by
+    ``gain_db`` of mean SINR."""
     from eval.coverage import evaluate
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # the run is then the same on any machine
     try:
-        run = a2c.train(RLConfig(algo="a2c", output=str(tmp_path / "a2c"), preset="li2019", episodes=60, workers=4,
-                                 update_every=10, lr=1e-3, checkpoints=4, seed=0,
-                                 env_options={"grid_size": 24, "users_per_group": 3, "episode_steps": 40}),
+        run = a2c.train(RLConfig(algo="a2c", output=str(tmp_path / "a2c"), preset="li2019", episodes=episodes,
+                                 workers=4, checkpoints=4, seed=0, env_options=env_options, **settings),
                         progress=False)
-        metrics = evaluate([run], baselines=("random",), baseline_runs=3, warmup=20, steps=100)
+        metrics = evaluate([run], baselines=("random",), baseline_runs=3, warmup=20, steps=100, progress=False)
     finally:
         torch.set_num_threads(threads)
     learner, random = metrics["table"]
     assert learner["median_sinr_db"] >= random["median_sinr_db"] + 3.0
     per_checkpoint = np.array(metrics["series"][learner["algorithm"]]["test_mean_sinr"]).reshape(4, 100).mean(1)
-    assert per_checkpoint[-1] > per_checkpoint[0] + 1.0
+    assert per_checkpoint[-1] > per_checkpoint[0] + gain_db
