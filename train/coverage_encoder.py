@@ -42,8 +42,9 @@ class GroupFeatures(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         n = self.n
         state = obs.reshape(len(obs), n + 1, self.grid * self.grid)
-        occupied = int((state[:, 1:].sum(1) > 0).sum(-1).max())  # at most one cell per user
-        cells = state[:, 1:].sum(1).topk(max(occupied, 1), -1).indices  # (B, K): every cell with a user
+        everyone = state[:, 1:].sum(1)  # (B, cells): users per cell
+        occupied = int((everyone > 0).sum(-1).max())  # at most one cell per user
+        cells = everyone.topk(max(occupied, 1), -1).indices  # (B, K): every cell with a user
         users = state[:, 1:].gather(2, cells[:, None].expand(-1, n, -1))  # (B, slot, K) counts
         points = self.coords[cells]  # (B, K, 2)
         count = users.sum(-1)
