@@ -61,7 +61,8 @@ def _run_meta(run: Path) -> dict:
     return {"algo": learner_label(cfg), "seed": cfg.get("seed"), "settings": settings, "summary": summary}
 
 
-TUNED = {"update_every": "update every {}", "lr": "lr {:g}", "entropy_coef": "entropy {:g}"}
+TUNED = {"update_every": "update every {}", "lr": "lr {:g}", "entropy_coef": "entropy {:g}", "q_target": "{} targets",
+         "advantage_learning": "advantage learning {:g}", "dueling": "dueling"}
 """Learner settings a run's label names when they are not Table 5.1's."""
 
 

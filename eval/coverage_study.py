@@ -12,7 +12,7 @@ from pathlib import Path
 
 import torch
 
-from mghdata.errors import MghdataError
+from mghdata.parallel import start_ray
 from train.discrete import RLConfig
 from train.run import run_started
 
@@ -24,11 +24,13 @@ SETTINGS: dict[str, dict] = {
     "a2c-groups-ue2": {"algo": "a2c", "encoder": "groups", "update_every": 2, "lr": 1e-3, "entropy_coef": 0.003},
     "a3c-groups": {"algo": "a3c", "encoder": "groups"},
     "adqn-groups": {"algo": "adqn", "encoder": "groups"},
+    "adqn-groups-nstep": {"algo": "adqn", "encoder": "groups", "q_target": "n-step"},
 }
 """The study's learner settings: the three with Table 5.1 exactly, each with ``--encoder groups`` instead of Table
 5.1's MLPs (every other setting Table 5.1's), and A2C with groups and 25 times the updates (Table 5.1's 250 Adam
 steps of lr 1e-4 move no weight more than ~0.025; an update every 2 steps at lr 1e-3 gives 6,250 of ten times the
-size, with a smaller entropy bonus so the policy can commit)."""
+size, with a smaller entropy bonus so the policy can commit), and ADQN with groups and n-step targets (Mnih et al.
+2016's asynchronous n-step Q-learning: a 50-step rollout's rewards reach every one of its Q values at once)."""
 
 
 def train_one(run: str, settings: dict, seed: int, episodes: int) -> str:
@@ -52,11 +54,7 @@ def train_all(settings: dict[str, dict], seeds: int, episodes: int, out: Path, r
     plan = [(out / f"{name}-seed{seed}", name, seed) for name in settings for seed in range(seeds)]
     todo = [(run, name, seed) for run, name, seed in plan if not (run / "summary.json").exists()]
     if todo:
-        try:
-            ray.init(address=ray_address, num_cpus=None if ray_address else parallel, include_dashboard=False,
-                     log_to_driver=False, configure_logging=False)
-        except (ConnectionError, RuntimeError, ValueError) as exc:
-            raise MghdataError(f"cannot start or join Ray at {ray_address or 'local'}: {exc}") from None
+        owns_ray = start_ray(ray_address, parallel)
         try:
             task = ray.remote(num_cpus=1)(train_one)
             pending = [task.remote(str(run), settings[name], seed, episodes) for run, name, seed in todo]
@@ -66,5 +64,6 @@ def train_all(settings: dict[str, dict], seeds: int, episodes: int, out: Path, r
                     ray.get(done[0])
                     bar.update()
         finally:
-            ray.shutdown()
+            if owns_ray:
+                ray.shutdown()
     return [run for run, _, _ in plan]

@@ -13,7 +13,7 @@ import torch
 
 from train import a2c, a3c, adqn
 from train.a2c import nstep_returns
-from train.adqn import double_q_targets
+from train.adqn import action_gap_correction, double_q_targets, nstep_double_q_targets
 from train.discrete import DiscretePolicy, RLConfig, make_env
 
 # Settings that learn CartPole in seconds (Table 5.1's are for the coverage env: lr 1e-4, gamma 0.9).
@@ -68,6 +68,34 @@ def test_double_q_target_selects_with_main_and_values_with_target():
         target.bias.copy_(torch.tensor([5.0, 2.0]))  # target would prefer action 0 (plain DQN's max)
     y = double_q_targets(torch.tensor([1.0, 1.0]), torch.zeros(2, 1), torch.tensor([False, True]), main, target, 0.9)
     np.testing.assert_allclose(y.numpy(), [1.0 + 0.9 * 2.0, 1.0])
+
+
+def test_nstep_double_q_targets_sum_rewards_to_the_rollout_or_episode_end():
+    main, target = torch.nn.Linear(1, 2), torch.nn.Linear(1, 2)
+    with torch.no_grad():
+        main.weight.zero_(), target.weight.zero_()
+        main.bias.copy_(torch.tensor([0.0, 1.0]))
+        target.bias.copy_(torch.tensor([5.0, 2.0]))  # the double-Q value of every state: 2
+    rewards, next_obs = torch.ones(4), torch.zeros(4, 1)
+    never = torch.zeros(4, dtype=torch.bool)
+    y = nstep_double_q_targets(rewards, next_obs, never, never, main, target, 0.5)
+    np.testing.assert_allclose(y.numpy(), [1 + 0.5 * (1 + 0.5 * (1 + 0.5 * 2.0)), 1 + 0.5 * (1 + 0.5 * 2.0),
+                                           1 + 0.5 * 2.0, 2.0], rtol=1e-6)
+    ends = torch.tensor([False, True, False, False])  # step 1 ends an episode; step 2 starts the next
+    truncated = nstep_double_q_targets(rewards, next_obs, never, ends, main, target, 0.5)
+    np.testing.assert_allclose(truncated.numpy()[:2], [1 + 0.5 * 2.0, 2.0], rtol=1e-6)  # bootstraps at the cut
+    terminated = nstep_double_q_targets(rewards, next_obs, ends, ends, main, target, 0.5)
+    np.testing.assert_allclose(terminated.numpy(), [1.5, 1.0, 1 + 0.5 * 2.0, 2.0], rtol=1e-6)
+
+
+def test_advantage_learning_lowers_only_the_non_greedy_actions_targets():
+    main, target = torch.nn.Linear(1, 3), torch.nn.Linear(1, 3)
+    with torch.no_grad():
+        main.weight.zero_(), target.weight.zero_()
+        main.bias.copy_(torch.tensor([0.0, 1.0, 0.5]))  # the main network's greedy action: 1
+        target.bias.copy_(torch.tensor([4.0, 3.0, 1.0]))  # V(s) = Q_target(s, 1) = 3
+    gap = action_gap_correction(torch.zeros(3, 1), torch.tensor([0, 1, 2]), main, target, 0.5)
+    np.testing.assert_allclose(gap.numpy(), [0.5 * (3 - 4), 0.0, 0.5 * (3 - 1)])
 
 
 def test_factored_head_sums_per_uav_terms_into_joint_actions():
@@ -223,6 +251,9 @@ def test_resume_and_device_refusals(tmp_path):
         RLConfig(algo="adqn", output="x", device="cuda")
     with pytest.raises(BadArgumentError, match="--device"):
         RLConfig(algo="a2c", output="x", device="tpu")
+    for option in ({"q_target": "n-step"}, {"advantage_learning": 0.9}, {"dueling": True, "encoder": "groups"}):
+        with pytest.raises(BadArgumentError, match="adqn"):
+            RLConfig(algo="a2c", output="x", **option)
 
 
 def test_train_refuses_continuous_actions(tmp_path):

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mghdata.errors import MghdataError
+from mghdata.parallel import start_ray
 from train.checkpoint import TRAINER_FILE, load_trainer
 from train.discrete import (
     EpisodeLog,
@@ -296,13 +296,7 @@ def _run_on_ray(cfg: RLConfig, worker_cls: Callable[[RLConfig, int, int], Worker
     import ray
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-    owns_ray = not ray.is_initialized()
-    if owns_ray:
-        try:
-            ray.init(address=cfg.ray_address, include_dashboard=False, log_to_driver=False,
-                     configure_logging=False)
-        except (ConnectionError, RuntimeError, ValueError) as exc:
-            raise MghdataError(f"cannot start or join Ray at {cfg.ray_address or 'local'}: {exc}") from None
+    owns_ray = start_ray(cfg.ray_address)
     try:
         here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=False)
         server = ray.remote(ParameterServer).options(num_cpus=0, scheduling_strategy=here).remote(

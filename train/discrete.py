@@ -94,6 +94,12 @@ class RLConfig:
     """Entropy bonus of the actor-critics (not in Table 5.1; OpenAI baselines' A2C default)."""
     target_update: PositiveInt = 1000
     """ADQN: global steps between target-network copies (T_target; the dissertation gives no value)."""
+    q_target: Literal["one-step", "n-step"] = "one-step"
+    """ADQN: ``one-step`` (Algorithm 3's double-Q target) or ``n-step`` (asynchronous n-step Q-learning, Mnih et al.
+    2016: rewards summed over the ``update_every``-step rollout, then the double-Q value; not in the dissertation)."""
+    advantage_learning: Probability = 0.0
+    """ADQN: alpha of advantage learning (Bellemare et al. 2016; 0: off, as the dissertation): targets lowered by
+    alpha * (V(s) - Q(s, a)), widening the gap between the greedy move and the others."""
     q_loss: Literal["mse", "huber"] = "mse"
     """ADQN: ``mse`` (Algorithm 3's squared error) or ``huber`` (DQN's error clipping, Mnih et al. 2015)."""
     epsilon_finals: tuple[Probability, ...] = (0.1, 0.01, 0.5)
@@ -120,6 +126,10 @@ class RLConfig:
             self.factored = True
         if self.dueling and (self.algo != "adqn" or self.encoder != "groups"):
             raise BadArgumentError("--dueling is for adqn with --encoder groups")
+        if self.q_target != "one-step" and self.algo != "adqn":
+            raise BadArgumentError("--q-target is for adqn (a2c and a3c already learn from n-step returns)")
+        if self.advantage_learning and self.algo != "adqn":
+            raise BadArgumentError("--advantage-learning is for adqn")
         if self.factored and self.env != "coverage":
             raise BadArgumentError(f"--{'encoder groups' if self.encoder == 'groups' else 'factored'} needs the "
                                    "coverage env (its actions are the UAVs' joint moves)")

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from mghdata.errors import MghdataError
+from mghdata.parallel import start_ray
 from train.ppo_envs import BatchEnv
 from train.tactical_policy import PolicySpec, TacticalActorCritic, as_tensor
 
@@ -126,12 +127,7 @@ class Collectors:
             return
         import ray
 
-        self.owns_ray = not ray.is_initialized()
-        if self.owns_ray:
-            try:
-                ray.init(address=ray_address, include_dashboard=False, log_to_driver=False, configure_logging=False)
-            except (ConnectionError, RuntimeError, ValueError) as exc:
-                raise MghdataError(f"cannot start or join Ray at {ray_address or 'local'}: {exc}") from None
+        self.owns_ray = start_ray(ray_address)
         self.ray = ray
         # Locally every actor is placed (2 cores may host 4 collectors); on a cluster one core each spreads them.
         remote = ray.remote(Collector).options(num_cpus=1 if ray_address else 0)
