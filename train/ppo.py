@@ -230,9 +230,10 @@ def _head_names(model: TacticalActorCritic) -> list[str]:
 
 
 def make_optimiser(model: TacticalActorCritic, cfg: PPOConfig) -> torch.optim.Optimizer:
-    """Adam with the paper's two learning rates: policy 3e-4, value 1e-3."""
+    """Adam with the paper's two learning rates: policy 3e-4, value 1e-3. ``foreach``: one kernel per step over all
+    the heads' tensors instead of one per tensor (the update makes 200 steps of many small tensors each)."""
     return torch.optim.Adam([{"params": model.actor_parameters(), "lr": cfg.policy_lr},
-                             {"params": model.critic_parameters(), "lr": cfg.value_lr}], eps=1e-5)
+                             {"params": model.critic_parameters(), "lr": cfg.value_lr}], eps=1e-5, foreach=True)
 
 
 def initial_model(cfg: PPOConfig, env: BatchEnv) -> tuple[TacticalActorCritic, dict]:

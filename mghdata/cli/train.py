@@ -105,7 +105,8 @@ _DISCRETE = {
 for _algo, (_text, _example) in _DISCRETE.items():
     stages.command(_algo)(stage_command(
         RLConfig, [Flag("env"), Flag("preset"), Flag("uavs"), Flag("reward"),
-                   Flag("episodes", ("--steps", "--episodes")), Flag("workers"), Flag("lr"), Flag("gamma"),
+                   Flag("episodes", ("--steps", "--episodes")), Flag("workers"), Flag("lr"),
+                   Flag("lr_schedule"), Flag("gamma"),
                    Flag("update_every"), Flag("entropy_coef"), Flag("factored", ("--factored/--joint",)),
                    Flag("encoder"), Flag("dueling", ("--dueling",)), Flag("q_target"), Flag("advantage_learning"),
                    Flag("backend"), Flag("ray_address"), *SHARED],
@@ -120,8 +121,9 @@ stages.command("bc")(stage_command(
     "counts epochs.\n\nExample: `mghdata train bc --dataset datasets/cgf-a2g --heads four-worker -o runs/bc-a2g`"))
 
 stages.command("ppo")(stage_command(
-    PPOConfig, [Flag("scenario"), Flag("env"), Flag("algo"), Flag("steps"), Flag("init"), Flag("workers"),
-                Flag("ray_address"), Flag("num_envs"), Flag("critic"), Flag("shared", ("--shared/--per-agent",)),
+    PPOConfig, [Flag("scenario"), Flag("env"), Flag("algo"), Flag("steps"), Flag("init"), Flag("epochs"),
+                Flag("workers"), Flag("ray_address"), Flag("num_envs"), Flag("critic"),
+                Flag("shared", ("--shared/--per-agent",)),
                 Flag("random_start", ("--random-start/--constant-start",)), Flag("wandb", ("--wandb",)), *SHARED],
     _ppo,
     "Hybrid or four-worker PPO on a tactical scenario, from scratch or from a BC/PPO policy (--init); `--steps` "
