@@ -35,7 +35,10 @@ def fly(scenario: str, pilot: str | TacticalPolicyPilot, episodes: int, seed: in
     policy = pilot if isinstance(pilot, str) else (lambda obs, mask: pilot(obs, mask))
     out = first_episodes(env, policy, seed=seed)
     outcomes = list(out["outcome"])
-    return {"episodes": episodes, "enemy_hit": float(out["enemy_hit"].mean()),
+    timeouts = out["enemies_alive"][out["outcome"] == "timeout"]
+    names = [env.sim.names[i] for i in env.enemy_idx]
+    return {"alive_at_timeout": {name: int(n) for name, n in zip(names, timeouts.sum(0))},
+            "episodes": episodes, "enemy_hit": float(out["enemy_hit"].mean()),
             "enemy_hit_std": float(out["enemy_hit"].std()), "own_hit": float(out["own_hit"].mean()),
             "own_hit_std": float(out["own_hit"].std()), "length": float(out["length"].mean()),
             **{f"{k}_rate": outcomes.count(k) / len(outcomes) for k in ("win", "draw", "loss", "timeout")}}
@@ -178,6 +181,7 @@ def write_report(metrics: dict, out: Path) -> Path:
         Column("enemy_hit_vs_rules", "vs rules", digits=0, tip="enemy hit minus the rule-based F-16s'"),
         Column("paper", "paper's enemy hit", kind="text", missing="the paper has no such curve")],
         sentence="± is the spread over engagements.", seeds_key="episodes"))
+    _timeout_tables(page, metrics)
     base_rows = [{"scenario": s, "pilot": f"{name} F-16s", **v} for s, b in metrics["baselines"].items()
                  for name, v in b.items()]
     page.heading("Baselines").table(Table(base_rows, [Column("scenario", "scenario", kind="text"),
@@ -191,6 +195,21 @@ def write_report(metrics: dict, out: Path) -> Path:
                          sentence="Smoothed enemy hit at equal agent-steps (the paper's BC-only vs RL-only vs "
                                   "BC+RL)."))
     return page.write(out)
+
+
+def _timeout_tables(page: Report, metrics: dict) -> None:
+    """Per scenario: how many engagements of each run and of the rules timed out, and which enemies they left
+    alive (the targets the agents could not finish: issue 31's first question)."""
+    for scenario in sorted({r["scenario"] for r in metrics["runs"]}):
+        rules = metrics["baselines"][scenario]["rules"]
+        pilots = [*(r for r in metrics["runs"] if r["scenario"] == scenario), {**rules, "run": "rules F-16s"}]
+        names = list(rules["alive_at_timeout"])
+        rows = [{"run": p["run"], "timeouts": round(p["timeout_rate"] * p["episodes"]),
+                 **{f"alive {n}": p["alive_at_timeout"].get(n) for n in names}} for p in pilots]
+        page.heading(f"Timeouts on {scenario}").table(Table(rows, [
+            Column("run", "run", kind="text"), Column("timeouts", "timeouts", kind="count"),
+            *(Column(f"alive {n}", f"{n} alive", kind="count") for n in names)],
+            sentence="Engagements that ran out of time, and in how many of them each enemy was still alive."))
 
 
 def eval_tactical(runs: list[Path], output: Path, episodes: int = 100, seed: int = HELD_OUT_SEED,

@@ -121,9 +121,14 @@ def test_cgf_commands_end_to_end(bc_run: Path, tmp_path: Path, cgf_dataset: Path
     assert report.exit_code == 0, report.output
     metrics = json.loads((tmp_path / "report" / "metrics.json").read_text())
     assert [r["stage"] for r in metrics["runs"]] == ["ppo", "bc"]
+    for flown in [*metrics["runs"], metrics["baselines"]["a2g-3v2"]["rules"]]:
+        timeouts = round(flown["timeout_rate"] * flown["episodes"])
+        alive = flown["alive_at_timeout"]  # a timeout leaves at least one enemy alive, at most every one
+        assert sorted(alive) == ["SA-8", "ZSU-23-4_1", "ZSU-23-4_2"]
+        assert max(alive.values()) <= timeouts <= sum(alive.values())
     page = (tmp_path / "report" / "report.html").read_text()
     conclusion = page.split('class="conclusion">')[1].split("</p>")[0]
-    assert "a2g-3v2: enemy hit per episode" in page
+    assert "a2g-3v2: enemy hit per episode" in page and "Timeouts on a2g-3v2" in page
     assert "above the rule-based F-16s" in conclusion or "below the rule-based F-16s" in conclusion
     flight = tmp_path / "ppo.mcap"
     rec = runner.invoke(app, ["record", "--source", "tactical", "--scenario", "a2g-3v2", "--pilot",

@@ -189,7 +189,8 @@ class TacticalVecEnv:
                             ["win", "draw", "loss"], "timeout")
         return {"episode_done": done, "episode_own_hit": self._ep_own.copy(),
                 "episode_enemy_hit": self._ep_enemy.copy(), "episode_length": sim.t.copy(),
-                "enemies_destroyed": enemies_destroyed, "agents_destroyed": agents_destroyed, "outcome": outcome}
+                "enemies_destroyed": enemies_destroyed, "agents_destroyed": agents_destroyed, "outcome": outcome,
+                "enemies_alive": sim.alive[:, self.enemy_idx].copy()}
 
     def _reset_behaviours(self, which: np.ndarray) -> None:
         for behaviour, idx in self._groups:
@@ -237,7 +238,7 @@ def first_episodes(env: TacticalVecEnv, policy: str | Policy = "rules", seed: in
     done = np.zeros(B, dtype=bool)
     out = {"enemy_hit": np.zeros(B), "own_hit": np.zeros(B), "length": np.zeros(B, dtype=np.int64),
            "enemies_destroyed": np.zeros(B, dtype=np.int64), "agents_destroyed": np.zeros(B, dtype=np.int64),
-           "outcome": np.full(B, "", dtype=object)}
+           "outcome": np.full(B, "", dtype=object), "enemies_alive": np.zeros((B, len(env.enemy_idx)), dtype=bool)}
     while not done.all():
         if policy == "rules":
             action = env.rule_actions()
@@ -251,7 +252,7 @@ def first_episodes(env: TacticalVecEnv, policy: str | Policy = "rules", seed: in
             out["enemy_hit"][new] = info["episode_enemy_hit"][new].sum(-1)
             out["own_hit"][new] = info["episode_own_hit"][new].sum(-1)
             out["length"][new] = info["episode_length"][new]
-            for key in ("enemies_destroyed", "agents_destroyed", "outcome"):
+            for key in ("enemies_destroyed", "agents_destroyed", "outcome", "enemies_alive"):
                 out[key][new] = info[key][new]
             done |= info["episode_done"]
     return out
