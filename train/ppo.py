@@ -118,7 +118,9 @@ class PPOConfig:
     """Seeds numpy and torch: the same seed trains the same run on the same machine."""
     device: Device = "cpu"
     """Where the updates run: cpu, cuda or auto (rollouts are always played on the CPU; the networks are small)."""
-    threads: PositiveInt = 2
+    threads: PositiveInt = 1
+    """Torch intra-op threads. 1: the networks are 64-wide MLPs; on a busy 2-core machine two threads made each
+    minibatch step 7.7x slower (382 vs 49 ms, four-worker a2g-3v2 beside the test suite)."""
     wandb: bool = False
     """Also log to Weights & Biases in offline mode (inside the run folder)."""
     smoothing: PositiveInt = 20
