@@ -62,7 +62,8 @@ def _run_meta(run: Path) -> dict:
 
 
 TUNED = {"update_every": "update every {}", "lr": "lr {:g}", "entropy_coef": "entropy {:g}", "q_target": "{} targets",
-         "advantage_learning": "advantage learning {:g}", "lr_schedule": "{} learning rate", "dueling": "dueling"}
+         "advantage_learning": "advantage learning {:g}", "lr_schedule": "{} learning rate", "dueling": "dueling",
+         "average_policy": "policy averaged at {:g}"}
 """Learner settings a run's label names when they are not Table 5.1's."""
 
 

@@ -14,7 +14,7 @@ import torch
 from train import a2c, a3c, adqn
 from train.a2c import nstep_returns
 from train.adqn import action_gap_correction, double_q_targets, nstep_double_q_targets
-from train.discrete import DiscretePolicy, RLConfig, make_env
+from train.discrete import DiscretePolicy, RLConfig, build_model, checkpoints_of, make_env
 
 # Settings that learn CartPole in seconds (Table 5.1's are for the coverage env: lr 1e-4, gamma 0.9).
 # The asynchronous learners run one worker here so the learning checks are deterministic for their seed;
@@ -159,6 +159,23 @@ def test_adqn_on_ray_actors(backend, tmp_path):
     assert summary["training_parameters"] == 3 * summary["model_parameters"]  # global (+target) and 2 copies
 
 
+@pytest.mark.parametrize("tau", [1.0, 1e-9])
+def test_average_policy_is_what_the_checkpoints_save(tau, tmp_path):
+    """tau 1: the average is the last weights; tau ~0: it stays at the initial weights, while training moves on."""
+    from train.checkpoint import TRAINER_FILE, load_trainer, load_weights
+
+    cfg = cartpole("adqn", tmp_path / "run", episodes=12, checkpoints=1, hidden=(8,), average_policy=tau)
+    run = adqn.train(cfg, progress=False)
+    saved = load_weights(checkpoints_of(run)[-1], "policy")
+    trainer = load_trainer(run / "checkpoints" / TRAINER_FILE)
+    torch.manual_seed(cfg.seed)
+    initial = build_model(cfg, 4, 2).state_dict()  # the server's first weights (seeded the same way)
+    for name, weights in saved.items():
+        assert not torch.equal(trainer["model"][name], initial[name])  # training moved the weights
+        torch.testing.assert_close(weights, trainer["model"][name] if tau == 1.0 else initial[name])
+        torch.testing.assert_close(trainer["average"][name], weights)
+
+
 def test_a2c_is_deterministic_by_seed(tmp_path):
     def returns(seed: int, name: str) -> list[float]:
         run = a2c.train(cartpole("a2c", tmp_path / name, episodes=60, seed=seed), progress=False)
@@ -251,7 +268,8 @@ def test_resume_and_device_refusals(tmp_path):
         RLConfig(algo="adqn", output="x", device="cuda")
     with pytest.raises(BadArgumentError, match="--device"):
         RLConfig(algo="a2c", output="x", device="tpu")
-    for option in ({"q_target": "n-step"}, {"advantage_learning": 0.9}, {"dueling": True, "encoder": "groups"}):
+    for option in ({"q_target": "n-step"}, {"advantage_learning": 0.9}, {"dueling": True, "encoder": "groups"},
+                   {"average_policy": 0.01}):
         with pytest.raises(BadArgumentError, match="adqn"):
             RLConfig(algo="a2c", output="x", **option)
 

@@ -78,6 +78,10 @@ class ParameterServer:
         if self.target is not None:
             self.target.load_state_dict(self.model.state_dict())
         self.target_version = 0
+        self.average = build_model(cfg, n_obs, n_actions) if cfg.average_policy else None
+        """Polyak average of the model's weights: the policy the checkpoints save (``--average-policy``)."""
+        if self.average is not None:
+            self.average.load_state_dict(self.model.state_dict())
         self.optimiser = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
         self.run = EpisodeLog(cfg, overwrite, resume)
         self.steps = 0
@@ -96,8 +100,8 @@ class ParameterServer:
                 raise
 
     def _resume(self) -> None:
-        state = self.run.resume(model=self.model, optimiser=self.optimiser,
-                                **({"target": self.target} if self.target is not None else {}))
+        extra = {name: part for name, part in (("target", self.target), ("average", self.average)) if part is not None}
+        state = self.run.resume(model=self.model, optimiser=self.optimiser, **extra)
         try:
             self.steps, self.updates = int(state["steps"]), int(state["updates"])
             self.target_version = int(state["target_version"])
@@ -109,6 +113,7 @@ class ParameterServer:
         """What :meth:`_resume` reloads: the models, the optimiser and the server's counters."""
         return {"model": self.model.state_dict(), "optimiser": self.optimiser.state_dict(),
                 **({"target": self.target.state_dict()} if self.target is not None else {}),
+                **({"average": self.average.state_dict()} if self.average is not None else {}),
                 "steps": self.steps, "updates": self.updates, "target_version": self.target_version,
                 "update_log": [list(entry) for entry in self.update_log]}
 
@@ -130,6 +135,10 @@ class ParameterServer:
                 torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.max_grad_norm)
                 set_learning_rate(self.optimiser, self.cfg, self.run.episodes)
                 self.optimiser.step()
+                if self.average is not None:
+                    with torch.no_grad():
+                        for kept, new in zip(self.average.parameters(), self.model.parameters()):
+                            kept.lerp_(new, self.cfg.average_policy)
                 self.updates += 1
                 self.update_log.append((worker, self.updates))
                 previous, self.steps = self.steps, self.steps + steps
@@ -146,7 +155,8 @@ class ParameterServer:
                     if self.run.episodes >= self.cfg.episodes:
                         break
                     if self.run.log_episode(episode_return, {"worker": worker, **extras}, mean_losses):
-                        self.run.save(self.model, self.n_obs, self.n_actions, self.trainer_state())
+                        policy = self.model if self.average is None else self.average
+                        self.run.save(policy, self.n_obs, self.n_actions, self.trainer_state())
             return self._reply(target_known)
 
     def _reply(self, target_known: int) -> Reply:

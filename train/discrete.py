@@ -100,6 +100,10 @@ class RLConfig:
     advantage_learning: Probability = 0.0
     """ADQN: alpha of advantage learning (Bellemare et al. 2016; 0: off, as the dissertation): targets lowered by
     alpha * (V(s) - Q(s, a)), widening the gap between the greedy move and the others."""
+    average_policy: Probability = 0.0
+    """A3C/ADQN: tau of a Polyak average of the weights (``avg += tau * (w - avg)`` after every push), saved as
+    the checkpoints' policy instead of the last weights (0: off, as the dissertation). A greedy policy whose moves
+    differ by little then follows the average of the last ~1/tau updates, not the latest one's error."""
     q_loss: Literal["mse", "huber"] = "mse"
     """ADQN: ``mse`` (Algorithm 3's squared error) or ``huber`` (DQN's error clipping, Mnih et al. 2015)."""
     epsilon_finals: tuple[Probability, ...] = (0.1, 0.01, 0.5)
@@ -128,6 +132,8 @@ class RLConfig:
             raise BadArgumentError("--dueling is for adqn with --encoder groups")
         if self.q_target != "one-step" and self.algo != "adqn":
             raise BadArgumentError("--q-target is for adqn (a2c and a3c already learn from n-step returns)")
+        if self.average_policy and self.algo not in ASYNC_ALGOS:
+            raise BadArgumentError("--average-policy is for the asynchronous learners (a3c, adqn)")
         if self.advantage_learning and self.algo != "adqn":
             raise BadArgumentError("--advantage-learning is for adqn")
         if self.factored and self.env != "coverage":

@@ -109,7 +109,7 @@ for _algo, (_text, _example) in _DISCRETE.items():
                    Flag("lr_schedule"), Flag("gamma"),
                    Flag("update_every"), Flag("entropy_coef"), Flag("factored", ("--factored/--joint",)),
                    Flag("encoder"), Flag("dueling", ("--dueling",)), Flag("q_target"), Flag("advantage_learning"),
-                   Flag("backend"), Flag("ray_address"), *SHARED],
+                   Flag("average_policy"), Flag("backend"), Flag("ray_address"), *SHARED],
         _discrete, f"{_text} `--steps` counts episodes, all workers together; defaults are the dissertation's "
                    f"Table 5.1.\n\nExample: `{_example}`",
         fixed=lambda values, algo=_algo: {"algo": algo}))
