@@ -15,7 +15,7 @@ with the same double-Q value, so a move's effect reaches its Q value without ``n
 network (Baird's advantage learning as Bellemare et al. 2016 state it): a non-greedy action's value is pushed
 below the greedy one's, so a greedy policy whose moves differ by little stops flipping with the approximation
 error.
-``resume`` continues from the last checkpoint's main and target networks,
+``resume`` continues from the last checkpoint's main and target networks (and the averaged policy),
 optimiser and step counter; epsilon follows the restored episode count.
 """
 
