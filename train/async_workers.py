@@ -74,14 +74,10 @@ class ParameterServer:
         torch.set_num_threads(1)
         self.cfg, self.n_obs, self.n_actions = cfg, n_obs, n_actions
         self.model = build_model(cfg, n_obs, n_actions)
-        self.target = build_model(cfg, n_obs, n_actions) if use_target else None
-        if self.target is not None:
-            self.target.load_state_dict(self.model.state_dict())
+        self.target = self._copy_of_model() if use_target else None
         self.target_version = 0
-        self.average = build_model(cfg, n_obs, n_actions) if cfg.average_policy else None
+        self.average = self._copy_of_model() if cfg.average_policy else None
         """Polyak average of the model's weights: the policy the checkpoints save (``--average-policy``)."""
-        if self.average is not None:
-            self.average.load_state_dict(self.model.state_dict())
         self.optimiser = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
         self.run = EpisodeLog(cfg, overwrite, resume)
         self.steps = 0
@@ -100,8 +96,7 @@ class ParameterServer:
                 raise
 
     def _resume(self) -> None:
-        extra = {name: part for name, part in (("target", self.target), ("average", self.average)) if part is not None}
-        state = self.run.resume(model=self.model, optimiser=self.optimiser, **extra)
+        state = self.run.resume(model=self.model, optimiser=self.optimiser, **self._copies())
         try:
             self.steps, self.updates = int(state["steps"]), int(state["updates"])
             self.target_version = int(state["target_version"])
@@ -109,11 +104,19 @@ class ParameterServer:
         except (KeyError, TypeError, ValueError):
             raise self.run.unfit("counters") from None
 
+    def _copy_of_model(self) -> torch.nn.Module:
+        copy = build_model(self.cfg, self.n_obs, self.n_actions)
+        copy.load_state_dict(self.model.state_dict())
+        return copy
+
+    def _copies(self) -> dict[str, torch.nn.Module]:
+        """The model's kept copies by name (the target network, the averaged policy), where this run has them."""
+        return {name: copy for name, copy in (("target", self.target), ("average", self.average)) if copy is not None}
+
     def trainer_state(self) -> dict:
         """What :meth:`_resume` reloads: the models, the optimiser and the server's counters."""
         return {"model": self.model.state_dict(), "optimiser": self.optimiser.state_dict(),
-                **({"target": self.target.state_dict()} if self.target is not None else {}),
-                **({"average": self.average.state_dict()} if self.average is not None else {}),
+                **{name: copy.state_dict() for name, copy in self._copies().items()},
                 "steps": self.steps, "updates": self.updates, "target_version": self.target_version,
                 "update_log": [list(entry) for entry in self.update_log]}
 
